@@ -1,0 +1,126 @@
+"""Pick the Dr.Jit backend and make sure the LLVM backend has a libLLVM it can drive.
+
+This module must be imported before ``drjit``: Dr.Jit reads ``DRJIT_LIBLLVM_PATH`` once, when its
+LLVM backend first initialises. Known behaviour of Debian's libLLVM majors with Dr.Jit 1.5 and
+Mitsuba 3.9 on x86-64: 14 and older are refused by Dr.Jit; 15 aborts the whole process
+("LLVM ERROR: Cannot select ... fminimum") on Mitsuba's kernels; 16 to 20 work (19 is tested
+in CI). We therefore only ever point Dr.Jit at a major in ``GOOD_LLVM_MAJORS``.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import re
+import shutil
+import subprocess
+
+GOOD_LLVM_MAJORS = (19, 20, 18, 17, 16)
+"""libLLVM majors known to work with Dr.Jit 1.5 and Mitsuba 3.9, most preferred first."""
+
+_SEARCH_DIRS = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib",
+                "/usr/local/lib", "/opt/homebrew/opt/llvm/lib", "/usr/local/opt/llvm/lib")
+
+
+class BackendError(RuntimeError):
+    """The requested backend cannot be used on this machine (message says what to do)."""
+
+
+def _major_of(path: str) -> int | None:
+    m = re.search(r"libLLVM[-.]?(\d+)", os.path.basename(path))
+    if m:
+        return int(m.group(1))
+    m = re.search(r"llvm-(\d+)", path)
+    return int(m.group(1)) if m else None
+
+
+def find_libllvm() -> str | None:
+    """Path of a libLLVM shared library of a major in ``GOOD_LLVM_MAJORS``, or None."""
+    candidates: dict[int, str] = {}
+    patterns = []
+    for d in _SEARCH_DIRS:
+        patterns += [f"{d}/libLLVM-*.so*", f"{d}/libLLVM.so.*", f"{d}/libLLVM*.dylib"]
+    patterns += ["/usr/lib/llvm-*/lib/libLLVM*.so*"]
+    for pat in patterns:
+        for path in sorted(glob.glob(pat)):
+            major = _major_of(path)
+            if major in GOOD_LLVM_MAJORS and os.path.isfile(path):
+                candidates.setdefault(major, path)
+    for major in GOOD_LLVM_MAJORS:
+        if major in candidates:
+            return candidates[major]
+    return None
+
+
+def install_hint() -> str:
+    return ("gridrt's CPU backend needs libLLVM 16-20 (Dr.Jit refuses LLVM 14, and LLVM 15 aborts on "
+            "Mitsuba's kernels). On Debian/Ubuntu: `apt-get install libllvm19`; elsewhere install "
+            "LLVM 19 and set DRJIT_LIBLLVM_PATH to its libLLVM shared library.")
+
+
+def configure_libllvm() -> str | None:
+    """Point ``DRJIT_LIBLLVM_PATH`` at a good libLLVM unless the user already set it.
+
+    Returns the path in use (None when none was found; the LLVM backend then fails with
+    ``BackendError`` when asked for).
+    """
+    if os.environ.get("DRJIT_LIBLLVM_PATH"):
+        return os.environ["DRJIT_LIBLLVM_PATH"]
+    path = find_libllvm()
+    if path:
+        os.environ["DRJIT_LIBLLVM_PATH"] = path
+    return path
+
+
+def has_cuda() -> bool:
+    """True when an NVIDIA driver and GPU are visible (without initialising Dr.Jit)."""
+    if os.environ.get("CUDA_VISIBLE_DEVICES", None) in ("", "-1"):
+        return False
+    if shutil.which("nvidia-smi") is None and not glob.glob("/dev/nvidia[0-9]*"):
+        return False
+    try:
+        out = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=10)
+        return out.returncode == 0 and "GPU" in out.stdout
+    except (OSError, subprocess.SubprocessError):
+        return bool(glob.glob("/dev/nvidia[0-9]*"))
+
+
+def resolve(backend: str | None = None) -> str:
+    """The backend to use: the argument, else ``$GRIDRT_BACKEND``, else cuda when a GPU is there.
+
+    Returns 'cuda' or 'llvm'; raises BackendError when the choice is unknown or unusable.
+    """
+    choice = backend or os.environ.get("GRIDRT_BACKEND") or ("cuda" if has_cuda() else "llvm")
+    choice = choice.lower()
+    if choice not in ("cuda", "llvm"):
+        raise BackendError(f"unknown backend {choice!r}: use 'cuda' or 'llvm' (argument backend= or $GRIDRT_BACKEND)")
+    _check_usable(choice)
+    return choice
+
+
+_checked: dict[str, bool] = {}
+
+
+def _check_usable(choice: str) -> None:
+    if _checked.get(choice):
+        return
+    import drjit as dr
+    if choice == "cuda":
+        if not dr.has_backend(dr.JitBackend.CUDA):
+            raise BackendError("backend 'cuda' requested but no CUDA GPU/driver is available here; "
+                               "use backend='llvm' (or GRIDRT_BACKEND=llvm)")
+    else:
+        if not os.environ.get("DRJIT_LIBLLVM_PATH") or not dr.has_backend(dr.JitBackend.LLVM):
+            raise BackendError(install_hint())
+    _checked[choice] = True
+
+
+def array_module(backend: str):
+    """The Dr.Jit array namespace for a resolved backend name (``drjit.cuda`` or ``drjit.llvm``)."""
+    if backend == "cuda":
+        import drjit.cuda as m
+    else:
+        import drjit.llvm as m
+    return m
+
+
+configure_libllvm()
