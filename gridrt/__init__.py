@@ -4,3 +4,8 @@ from .backend import BackendError
 from .scene import Camera, Light, Material, Scene, SceneError
 
 __all__ = ["BackendError", "Camera", "Light", "Material", "Scene", "SceneError"]
+from .query import HitQuery, Hits, intersect
+from .render import Renderer
+from . import variants
+
+__all__ += ["HitQuery", "Hits", "intersect", "Renderer", "variants"]

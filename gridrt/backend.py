@@ -2,9 +2,10 @@
 
 This module must be imported before ``drjit``: Dr.Jit reads ``DRJIT_LIBLLVM_PATH`` once, when its
 LLVM backend first initialises. Known behaviour of Debian's libLLVM majors with Dr.Jit 1.5 and
-Mitsuba 3.9 on x86-64: 14 and older are refused by Dr.Jit; 15 aborts the whole process
-("LLVM ERROR: Cannot select ... fminimum") on Mitsuba's kernels; 16 to 20 work (19 is tested
-in CI). We therefore only ever point Dr.Jit at a major in ``GOOD_LLVM_MAJORS``.
+Mitsuba 3.9 on x86-64, measured on Debian 12: 14 is refused by Dr.Jit; 15 and 16 abort the whole
+process ("LLVM ERROR: Cannot select ... fminimum") on Mitsuba's kernels; 19 works (CI uses it);
+17 and 18 are not packaged there and untested. We only ever point Dr.Jit at a major in
+``GOOD_LLVM_MAJORS``.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import re
 import shutil
 import subprocess
 
-GOOD_LLVM_MAJORS = (19, 20, 18, 17, 16)
+GOOD_LLVM_MAJORS = (19, 20, 21)
 """libLLVM majors known to work with Dr.Jit 1.5 and Mitsuba 3.9, most preferred first."""
 
 _SEARCH_DIRS = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib",
@@ -52,8 +53,8 @@ def find_libllvm() -> str | None:
 
 
 def install_hint() -> str:
-    return ("gridrt's CPU backend needs libLLVM 16-20 (Dr.Jit refuses LLVM 14, and LLVM 15 aborts on "
-            "Mitsuba's kernels). On Debian/Ubuntu: `apt-get install libllvm19`; elsewhere install "
+    return ("gridrt's CPU backend needs libLLVM 19 or newer (Dr.Jit refuses LLVM 14; LLVM 15 and 16 abort "
+            "on Mitsuba's kernels). On Debian/Ubuntu: `apt-get install libllvm19`; elsewhere install "
             "LLVM 19 and set DRJIT_LIBLLVM_PATH to its libLLVM shared library.")
 
 

@@ -1,0 +1,115 @@
+"""Ray/triangle routines on Dr.Jit arrays, selectable by name.
+
+Each routine takes a prepared ray (``prepare(name, o, d)``; the watertight test precomputes a shear
+per ray) and a triangle's vertices, and returns ``(hit, t, u, v)``: hit mask, distance in units of
+the direction, and barycentrics with ``p = (1-u-v) v0 + u v1 + v v2``. Triangles are two-sided;
+edges and vertices count as inside; a hit needs ``tmin <= t <= tmax``.
+
+* ``classic``: ray/plane, then the inside-outside test on each edge: the test of the paper's
+  RT(GPU) and RT(GPU-ml).
+* ``moller``: Möller–Trumbore barycentric test (the paper's "ii" versions): fewer operations.
+* ``watertight``: Woop, Benthin and Wald (2013): edge functions in a ray-aligned sheared frame,
+  recomputed in double precision when one is exactly zero, so rays through shared edges and
+  vertices never fall through.
+"""
+from __future__ import annotations
+
+import drjit as dr
+
+NAMES = ("classic", "moller", "watertight")
+
+
+def check_name(name: str) -> str:
+    if name not in NAMES:
+        raise ValueError(f"unknown intersector {name!r}; choose one of {', '.join(NAMES)}")
+    return name
+
+
+class WatertightRay:
+    """Per-ray constants of the watertight test: axis permutation and shear."""
+
+    def __init__(self, o, d):
+        ad = dr.abs(d)
+        kz = dr.select((ad.x >= ad.y) & (ad.x >= ad.z), 0, dr.select(ad.y >= ad.z, 1, 2))
+        kx = dr.select(kz == 2, 0, kz + 1)
+        ky = dr.select(kx == 2, 0, kx + 1)
+        dz = _pick(d, kz)
+        # Swapping kx and ky for a negative dz keeps the winding, so U, V, W keep their meaning.
+        swap = dz < 0
+        kx, ky = dr.select(swap, ky, kx), dr.select(swap, kx, ky)
+        self.o, self.kx, self.ky, self.kz = o, kx, ky, kz
+        self.sx = _pick(d, kx) / dz
+        self.sy = _pick(d, ky) / dz
+        self.sz = 1.0 / dz
+
+
+def _pick(v, k):
+    return dr.select(k == 0, v.x, dr.select(k == 1, v.y, v.z))
+
+
+def prepare(name: str, o, d):
+    """Per-ray state of the routine: the ray itself, or the watertight shear."""
+    return WatertightRay(o, d) if name == "watertight" else (o, d)
+
+
+def intersect(name: str, ray, v0, v1, v2, tmin, tmax):
+    if name == "moller":
+        return moller(*ray, v0, v1, v2, tmin, tmax)
+    if name == "classic":
+        return classic(*ray, v0, v1, v2, tmin, tmax)
+    return watertight(ray, v0, v1, v2, tmin, tmax)
+
+
+def moller(o, d, v0, v1, v2, tmin, tmax):
+    e1, e2 = v1 - v0, v2 - v0
+    p = dr.cross(d, e2)
+    det = dr.dot(e1, p)
+    inv = dr.rcp(det)
+    s = o - v0
+    u = dr.dot(s, p) * inv
+    q = dr.cross(s, e1)
+    v = dr.dot(d, q) * inv
+    t = dr.dot(e2, q) * inv
+    hit = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= tmin) & (t <= tmax)
+    return hit, t, u, v
+
+
+def classic(o, d, v0, v1, v2, tmin, tmax):
+    e1, e2 = v1 - v0, v2 - v0
+    n = dr.cross(e1, e2)
+    denom = dr.dot(n, d)
+    t = dr.dot(n, v0 - o) / denom
+    p = o + t * d
+    # Inside-outside: p lies left of every edge, seen along the normal.
+    c0 = dr.dot(dr.cross(e1, p - v0), n)          # v * |n|^2
+    c1 = dr.dot(dr.cross(v2 - v1, p - v1), n)     # (1-u-v) * |n|^2
+    c2 = dr.dot(dr.cross(v0 - v2, p - v2), n)     # u * |n|^2
+    hit = (denom != 0) & (c0 >= 0) & (c1 >= 0) & (c2 >= 0) & (t >= tmin) & (t <= tmax)
+    inv_nn = dr.rcp(dr.squared_norm(n))
+    return hit, t, c2 * inv_nn, c0 * inv_nn
+
+
+def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
+    a, b, c = v0 - ray.o, v1 - ray.o, v2 - ray.o
+    az, bz, cz = _pick(a, ray.kz), _pick(b, ray.kz), _pick(c, ray.kz)
+    ax, ay = _pick(a, ray.kx) - ray.sx * az, _pick(a, ray.ky) - ray.sy * az
+    bx, by = _pick(b, ray.kx) - ray.sx * bz, _pick(b, ray.ky) - ray.sy * bz
+    cx, cy = _pick(c, ray.kx) - ray.sx * cz, _pick(c, ray.ky) - ray.sy * cz
+    uu = cx * by - cy * bx
+    vv = ax * cy - ay * cx
+    ww = bx * ay - by * ax
+    Float = type(uu)
+    if dr.type_v(Float) != dr.VarType.Float64:
+        # An exactly-zero edge function is ambiguous in single precision: redo it in double.
+        F64 = dr.float64_array_t(Float)
+        redo = (uu == 0) | (vv == 0) | (ww == 0)
+        uu = dr.select(redo, Float(F64(cx) * F64(by) - F64(cy) * F64(bx)), uu)
+        vv = dr.select(redo, Float(F64(ax) * F64(cy) - F64(ay) * F64(cx)), vv)
+        ww = dr.select(redo, Float(F64(bx) * F64(ay) - F64(by) * F64(ax)), ww)
+    outside = ((uu < 0) | (vv < 0) | (ww < 0)) & ((uu > 0) | (vv > 0) | (ww > 0))
+    det = uu + vv + ww
+    tt = (uu * az + vv * bz + ww * cz) * ray.sz
+    inv = dr.rcp(det)
+    t = tt * inv
+    hit = ~outside & (det != 0) & (t >= tmin) & (t <= tmax)
+    return hit, t, vv * inv, ww * inv

@@ -1,0 +1,239 @@
+"""Device storage of the scene and its grid: the paper's memory variants.
+
+``GatherStorage`` (RT(GPU)): every array lives in device memory and is read with ``dr.gather``;
+triangles are packed as three float4 records so each vertex is one packet load.
+``TextureStorage`` (RT(GPU-ml)): the same records in 2D ``dr.Texture`` objects read with nearest
+filtering (hardware texture units on CUDA, emulated on LLVM). Textures hold floats only, so
+32-bit indices travel as two exact 16-bit halves.
+
+Both expose the same fetches, in the compute precision of the variant:
+``triangle(i) -> (v0, v1, v2)``, ``normals(i) -> (n0, n1, n2)``, ``cell(c) -> (start, end)``,
+``ref(k) -> triangle id``, ``face_material(i) -> material id``, ``material(m) -> MaterialRecord``.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from .grid import Grid
+from .scene import Scene
+
+TEX_WIDTH = 4096
+"""Texture rows are this many texels wide (2D so that 100k+ records fit hardware limits)."""
+
+
+@dataclass
+class Types:
+    """The Dr.Jit types of one backend and compute precision."""
+    m: object            # drjit.cuda or drjit.llvm
+    Float: type          # compute float
+    Vec3: type
+    Vec4: type
+    StoreFloat: type     # storage float (Float16 for fp16)
+    StoreVec4: type
+    Texture2: type       # 2D texture type of the storage precision
+
+    @staticmethod
+    def of(m, precision: str) -> "Types":
+        if precision == "fp64":
+            return Types(m, m.Float64, m.Array3f64, m.Array4f64, m.Float64, m.Array4f64, m.Texture2f64)
+        if precision == "fp16":
+            return Types(m, m.Float, m.Array3f, m.Array4f, m.Float16, m.Array4f16, m.Texture2f16)
+        if precision == "fp32":
+            return Types(m, m.Float, m.Array3f, m.Array4f, m.Float, m.Array4f, m.Texture2f)
+        raise ValueError(f"unknown precision {precision!r}; choose fp16, fp32 or fp64")
+
+
+@dataclass
+class MaterialRecord:
+    ka: object
+    kd: object
+    ks: object
+    ns: object
+    kr: object
+    opacity: object
+    ior: object
+
+
+MATERIAL_TEXELS = 4  # ka.rgb ns | kd.rgb kr | ks.rgb opacity | ior 0 0 0
+
+
+def _material_table(scene: Scene) -> np.ndarray:
+    rows = []
+    for mt in scene.materials:
+        rows.append([*mt.ka, mt.ns, *mt.kd, mt.reflectivity, *mt.ks, mt.opacity, mt.ior, 0, 0, 0])
+    return np.asarray(rows, np.float64).reshape(-1, 4)
+
+
+def _records(scene: Scene, grid: Grid) -> dict[str, np.ndarray]:
+    """Host-side record arrays shared by both storages, each (N, 4) or (N,) as noted."""
+    v = scene.vertices.astype(np.float64)
+    tri = np.zeros((len(scene.faces), 3, 4))
+    tri[:, :, :3] = v[scene.faces]
+    out = {"triangles": tri.reshape(-1, 4)}                     # (3F, 4): v0 | v1 | v2
+    if scene.normals is not None:
+        nrm = np.zeros((len(scene.faces), 3, 4))
+        nrm[:, :, :3] = scene.normals.astype(np.float64)[scene.faces]
+        out["normals"] = nrm.reshape(-1, 4)                     # (3F, 4): n0 | n1 | n2
+    cs = grid.cell_start.astype(np.uint32)
+    out["cells"] = np.stack([cs[:-1], cs[1:]], axis=1)          # (C, 2) uint32: start, end
+    out["refs"] = grid.tri_index.astype(np.uint32)              # (R,)
+    out["face_material"] = scene.material_ids.astype(np.uint32)  # (F,)
+    out["materials"] = _material_table(scene)                   # (4M, 4)
+    return out
+
+
+class GatherStorage:
+    """Scene and grid as flat device arrays read with ``dr.gather`` (RT(GPU))."""
+    kind = "gather"
+
+    def __init__(self, scene: Scene, grid: Grid, types: Types):
+        self.t = t = types
+        m = t.m
+        rec = _records(scene, grid)
+        self.dev = {}
+        self.dev['tri'] = t.StoreFloat(rec["triangles"].reshape(-1).astype(_np_dtype(t.StoreFloat)))
+        self.dev['nrm'] = (t.StoreFloat(rec["normals"].reshape(-1).astype(_np_dtype(t.StoreFloat)))
+                     if "normals" in rec else None)
+        self.dev['cells'] = m.UInt32(rec["cells"].reshape(-1))
+        self.dev['refs'] = m.UInt32(rec["refs"]) if len(rec["refs"]) else m.UInt32([0])
+        self.dev['fmat'] = m.UInt32(rec["face_material"])
+        self.dev['mat'] = t.Float(rec["materials"].reshape(-1).astype(_np_dtype(t.Float)))
+        self.bytes = sum(dr.width(a) * _itemsize(a) for a in self.dev.values() if a is not None)
+
+    def _vec(self, buf, k, active):
+        r = dr.gather(self.t.StoreVec4, buf, k, active)
+        return self.t.Vec3(self.t.Float(r.x), self.t.Float(r.y), self.t.Float(r.z))
+
+    def triangle(self, i, active=True):
+        return tuple(self._vec(self.dev['tri'], 3 * i + j, active) for j in range(3))
+
+    def normals(self, i, active=True):
+        return tuple(self._vec(self.dev['nrm'], 3 * i + j, active) for j in range(3))
+
+    def cell(self, c, active=True):
+        r = dr.gather(self.t.m.Array2u, self.dev['cells'], c, active)
+        return r.x, r.y
+
+    def ref(self, k, active=True):
+        return dr.gather(self.t.m.UInt32, self.dev['refs'], k, active)
+
+    def face_material(self, i, active=True):
+        return dr.gather(self.t.m.UInt32, self.dev['fmat'], i, active)
+
+    def material(self, mid, active=True):
+        g = [dr.gather(self.t.Vec4, self.dev['mat'], MATERIAL_TEXELS * mid + j, active) for j in range(4)]
+        V = self.t.Vec3
+        return MaterialRecord(V(g[0].x, g[0].y, g[0].z), V(g[1].x, g[1].y, g[1].z),
+                              V(g[2].x, g[2].y, g[2].z), g[0].w, g[1].w, g[2].w, g[3].x)
+
+
+class TextureStorage:
+    """Scene and grid in 2D textures with nearest filtering (RT(GPU-ml))."""
+    kind = "texture"
+
+    def __init__(self, scene: Scene, grid: Grid, types: Types, use_accel: bool = True):
+        self.t = t = types
+        self.use_accel = use_accel
+        rec = _records(scene, grid)
+        self.dev = {}
+        self._bytes = {}
+        store = _np_dtype(t.StoreFloat)
+        self.dev['tri'] = self._texture(rec["triangles"], store, t.Texture2)
+        self.dev['nrm'] = self._texture(rec["normals"], store, t.Texture2) if "normals" in rec else None
+        c = rec["cells"]
+        self.dev['cells'] = self._texture(np.stack([c[:, 0] & 0xFFFF, c[:, 0] >> 16, c[:, 1] & 0xFFFF, c[:, 1] >> 16],
+                                             axis=1), np.float32, t.m.Texture2f)
+        r = rec["refs"] if len(rec["refs"]) else np.zeros(1, np.uint32)
+        self.dev['refs'] = self._texture(np.stack([r & 0xFFFF, r >> 16], axis=1), np.float32, t.m.Texture2f)
+        self.dev['fmat'] = self._texture(rec["face_material"][:, None], np.float32, t.m.Texture2f)
+        self.dev['mat'] = self._texture(rec["materials"], _np_dtype(t.Float), _texture_of(t.Float, t.m))
+        self.bytes = sum(self._bytes.values())
+
+    def _texture(self, rows: np.ndarray, dtype, Texture):
+        """(N, C) rows -> (texture, width, height); row k sits at texel (k % W, k // W)."""
+        n, ch = rows.shape
+        width = int(min(TEX_WIDTH, 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))))
+        height = (n + width - 1) // width
+        data = np.zeros((height * width, ch), dtype)
+        data[:n] = rows
+        self._bytes[id(data)] = data.nbytes
+        tensor = _tensor_of(Texture, self.t.m)(data.reshape(height, width, ch))
+        tex = Texture(tensor, use_accel=self.use_accel, filter_mode=dr.FilterMode.Nearest,
+                      wrap_mode=dr.WrapMode.Clamp)
+        return tex, width, height
+
+    def _fetch(self, tex, k, active, Float):
+        texture, width, height = tex
+        m = self.t.m
+        k = m.UInt32(k)
+        x = Float(k % width) + 0.5
+        y = Float(k // width) + 0.5
+        pos = (m.Array2f64 if Float is m.Float64 else m.Array2f16 if Float is m.Float16 else m.Array2f)(
+            x * (1.0 / width), y * (1.0 / height))
+        return texture.eval(pos, active)
+
+    def _vec(self, tex, k, active):
+        Fs = self.t.StoreFloat
+        r = self._fetch(tex, k, active, self.t.m.Float64 if Fs is self.t.m.Float64 else self.t.m.Float)
+        F = self.t.Float
+        return self.t.Vec3(F(r[0]), F(r[1]), F(r[2]))
+
+    def triangle(self, i, active=True):
+        return tuple(self._vec(self.dev['tri'], 3 * i + j, active) for j in range(3))
+
+    def normals(self, i, active=True):
+        return tuple(self._vec(self.dev['nrm'], 3 * i + j, active) for j in range(3))
+
+    def _u32(self, lo, hi):
+        U = self.t.m.UInt32
+        return U(lo) | (U(hi) << 16)
+
+    def cell(self, c, active=True):
+        r = self._fetch(self.dev['cells'], c, active, self.t.m.Float)
+        return self._u32(r[0], r[1]), self._u32(r[2], r[3])
+
+    def ref(self, k, active=True):
+        r = self._fetch(self.dev['refs'], k, active, self.t.m.Float)
+        return self._u32(r[0], r[1])
+
+    def face_material(self, i, active=True):
+        return self.t.m.UInt32(self._fetch(self.dev['fmat'], i, active, self.t.m.Float)[0])
+
+    def material(self, mid, active=True):
+        F = self.t.Float
+        g = [self._fetch(self.dev['mat'], MATERIAL_TEXELS * mid + j, active, self.t.m.Float64 if F is self.t.m.Float64
+                         else self.t.m.Float) for j in range(4)]
+        V = self.t.Vec3
+        return MaterialRecord(V(g[0][0], g[0][1], g[0][2]), V(g[1][0], g[1][1], g[1][2]),
+                              V(g[2][0], g[2][1], g[2][2]), g[0][3], g[1][3], g[2][3], g[3][0])
+
+
+def _np_dtype(Float):
+    vt = dr.type_v(Float)
+    return {dr.VarType.Float16: np.float16, dr.VarType.Float32: np.float32, dr.VarType.Float64: np.float64}[vt]
+
+
+def _itemsize(a):
+    return {dr.VarType.Float16: 2, dr.VarType.Float32: 4, dr.VarType.Float64: 8, dr.VarType.UInt32: 4}[dr.type_v(a)]
+
+
+def _texture_of(Float, m):
+    return m.Texture2f64 if Float is m.Float64 else m.Texture2f
+
+
+def _tensor_of(Texture, m):
+    return {m.Texture2f: m.TensorXf, m.Texture2f16: m.TensorXf16, m.Texture2f64: m.TensorXf64}[Texture]
+
+
+def bind(storage, dev: dict):
+    """A view of ``storage`` reading from ``dev`` (the same arrays, as passed into a frozen frame)."""
+    view = copy.copy(storage)
+    view.dev = dev
+    return view
+
+
+STORAGES = {"gather": GatherStorage, "texture": TextureStorage}

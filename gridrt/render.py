@@ -1,0 +1,166 @@
+"""``Renderer``: build the grid and device data once, then render frames with cached kernels."""
+from __future__ import annotations
+
+import time
+
+import drjit as dr
+import numpy as np
+
+from . import backend as _backend
+from . import variants as _variants
+from .grid import build_grid
+from .layout import STORAGES, Types, bind
+from .scene import Scene
+from .traverse import INVALID, GridConstants, Traverser
+from .whitted import Shader
+
+
+class Renderer:
+    """Renders one scene with one variant.
+
+    scene: a Scene; variant: a name of ``gridrt.variants.NAMES``; backend: 'cuda' | 'llvm' | None
+    (the variant's own, else $GRIDRT_BACKEND, else CUDA when present); grid: a grid spec overriding
+    the scene's; general: compile every effect even where the scene does not use it.
+
+    ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
+    frame's wall and kernel seconds, and the rays of the last counted frame by kind.
+    """
+
+    def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
+                 spp=None, freeze=True):
+        self.scene = scene
+        self.variant = _variants.get(variant)
+        if self.variant.backend and backend and backend != self.variant.backend:
+            raise _backend.BackendError(f"variant {self.variant.name!r} runs on {self.variant.backend} only, "
+                                        f"not {backend!r}")
+        self.backend = _backend.resolve(self.variant.backend or backend)
+        self.spp = int(scene.spp if spp is None else spp)
+        if self.spp < 1:
+            raise ValueError(f"spp must be >= 1, got {spp!r}")
+        m = _backend.array_module(self.backend)
+        self.types = Types.of(m, self.variant.precision)
+        t0 = time.perf_counter()
+        self.grid = build_grid(scene.vertices, scene.faces, scene.grid if grid is None else grid)
+        t1 = time.perf_counter()
+        self.storage = STORAGES[self.variant.storage](scene, self.grid, self.types)
+        self.general = general
+        opaque = None
+        if not self.variant.literals:
+            V, F = self.types.Vec3, self.types.Float
+            c = self._camera_values()
+            cam = {k: dr.opaque(V, c[k]) for k in ("eye", "right", "up", "forward")}
+            cam["inv_size"] = [dr.opaque(F, x) for x in c["inv_size"]]
+            opaque = {"grid": GridConstants.opaque(self.grid, self.types),
+                      "shade": Shader.opaque(scene, self.types), "camera": cam}
+        self._inputs = {"dev": self.storage.dev, "opaque": opaque}
+        dr.eval()
+        dr.sync_thread()
+        t2 = time.perf_counter()
+        self.stats = {"grid_seconds": t1 - t0, "upload_seconds": t2 - t1, "grid": self.grid.stats.as_dict(),
+                      "device_bytes": int(self.storage.bytes), "variant": self.variant.name,
+                      "backend": self.backend, "features": Shader.compiled_features(scene, general)}
+        self._frame = dr.freeze(self._trace_frame) if freeze else self._trace_frame
+
+    def shader(self, inputs=None) -> Shader:
+        """The traversal and shading pipeline over ``inputs`` (default: this renderer's own).
+
+        Literal constants are created here, not in __init__, so that a frozen frame records them.
+        """
+        inputs = self._inputs if inputs is None else inputs
+        opaque = inputs["opaque"]
+        storage = bind(self.storage, inputs["dev"])
+        gc = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
+        traverser = Traverser(storage, gc, self.variant.intersector)
+        return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general)
+
+    def _camera_values(self) -> dict:
+        cam = self.scene.camera
+        r, u, f = cam.basis()
+        th = np.tan(np.radians(cam.fov) / 2.0)
+        aspect = cam.width / cam.height
+        vec = lambda a: [float(x) for x in a]
+        return {"eye": vec(cam.eye), "right": vec(r * th * aspect), "up": vec(u * th), "forward": vec(f),
+                "size": [float(cam.width), float(cam.height)], "inv_size": [1.0 / cam.width, 1.0 / cam.height]}
+
+    def _camera(self, inputs) -> dict:
+        if inputs["opaque"] is not None:
+            return inputs["opaque"]["camera"]
+        V = self.types.Vec3
+        c = self._camera_values()
+        out = {k: V(*c[k]) for k in ("eye", "right", "up", "forward")}
+        out["inv_size"] = [self.types.Float(x) for x in c["inv_size"]]
+        return out
+
+    def _rays(self, spp: int, inputs=None):
+        """Primary rays at the centres of spp x spp strata of every pixel, row-major, samples innermost.
+
+        Pixel indices are literal (the launch size fixes them); the camera is literal or opaque
+        by variant. Both multiply by 1/size so literal and opaque variants round alike.
+        """
+        t, m = self.types, self.types.m
+        F = t.Float
+        cam = self.scene.camera
+        c = self._camera(self._inputs if inputs is None else inputs)
+        n = spp * spp
+        idx = dr.arange(m.UInt32, cam.width * cam.height * n)
+        pix = idx // n
+        sub = idx - pix * n
+        row, col = pix // cam.width, pix % cam.width
+        sy, sx = sub // spp, sub % spp
+        x = (F(col) + (F(sx) + 0.5) * (1.0 / spp)) * c["inv_size"][0]
+        y = (F(row) + (F(sy) + 0.5) * (1.0 / spp)) * c["inv_size"][1]
+        d = dr.normalize(c["forward"] + (2.0 * x - 1.0) * c["right"] + (1.0 - 2.0 * y) * c["up"])
+        o = t.Vec3(c["eye"]) + dr.zeros(t.Vec3, dr.width(idx))
+        return o, d
+
+    def _trace_frame(self, inputs):
+        shader = self.shader(inputs)
+        o, d = self._rays(self.spp, inputs)
+        L = shader.trace_list(o, d)
+        n = self.spp * self.spp
+        if n > 1:
+            L = type(L)(*[dr.block_sum(L[i], n) * (1.0 / n) for i in range(3)])
+        return L
+
+    def render(self) -> np.ndarray:
+        """One frame: (H, W, 3) float32 linear RGB."""
+        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+            dr.kernel_history()  # drop older entries
+            t0 = time.perf_counter()
+            if self.scene.ray_tree == "tree":
+                L = self._trace_tree()
+            else:
+                L = self._frame(self._inputs)
+            dr.eval(L)
+            dr.sync_thread()
+            t1 = time.perf_counter()
+            hist = dr.kernel_history()
+        img = np.stack([np.asarray(L[i].numpy(), np.float32) for i in range(3)], axis=-1)
+        cam = self.scene.camera
+        self.stats["frame_seconds"] = t1 - t0
+        self.stats["kernel_seconds"] = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
+        self.stats["kernels"] = len(hist)
+        return img.reshape(cam.height, cam.width, 3)
+
+    def _trace_tree(self):
+        shader = self.shader()
+        o, d = self._rays(self.spp)
+        count = {}
+        L = shader.trace_tree(o, d, count)
+        self.stats["rays"] = count
+        n = self.spp * self.spp
+        if n > 1:
+            L = type(L)(*[dr.block_sum(L[i], n) * (1.0 / n) for i in range(3)])
+        return L
+
+    def primary_hits(self) -> tuple[np.ndarray, np.ndarray]:
+        """First hits of the pixel-centre rays: t (H, W) float32 (inf on miss), tri (H, W) int32 (-1)."""
+        traverser = self.shader().tr
+        o, d = self._rays(1)
+        hit, t, tri, u, v = traverser.closest(o, d)
+        dr.eval(t, tri)
+        cam = self.scene.camera
+        tri = tri.numpy().astype(np.int64)
+        tri[tri == INVALID] = -1
+        return (t.numpy().astype(np.float32).reshape(cam.height, cam.width),
+                tri.astype(np.int32).reshape(cam.height, cam.width))

@@ -1,0 +1,230 @@
+"""3D-DDA over the uniform grid (Amanatides & Woo): closest hit, any hit, shadow transmittance.
+
+Cells are visited front to back. The closest-hit query accepts any hit in [t0, t1] but stops only
+once the best hit lies before the current cell's exit, so a triangle found early in a cell it
+merely overlaps is still beaten by a closer one further along. The transmittance and all-hits
+queries must count each ray/triangle crossing once although a triangle may sit in many cells:
+a crossing belongs to the cell whose [t_enter, t_exit) holds its t.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from . import intersectors as isect
+from .grid import Grid
+
+INVALID = 0xFFFFFFFF
+
+
+@dataclass
+class GridConstants:
+    """Grid geometry as kernel values: Python floats become literals, opaque arrays parameters."""
+    lo: object
+    cell: object
+    inv_cell: object
+    res: tuple   # (nx, ny, nz) as ints (literals) or UInt32 (opaque)
+
+    @staticmethod
+    def values(grid: Grid) -> dict:
+        cs = [float(x) for x in grid.cell_size]
+        return {"lo": [float(x) for x in grid.lo], "cell": cs, "inv_cell": [1.0 / x for x in cs],
+                "res": [int(x) for x in grid.res]}
+
+    @staticmethod
+    def opaque(grid: Grid, types) -> dict:
+        """Device copies of the constants (RT(GPU)): pass them into the kernel as parameters."""
+        v = GridConstants.values(grid)
+        out = {k: dr.opaque(types.Vec3, v[k]) for k in ("lo", "cell", "inv_cell")}
+        out["res"] = tuple(dr.opaque(types.m.Int32, r) for r in v["res"])
+        return out
+
+    @staticmethod
+    def of(grid: Grid, types, opaque: dict | None = None) -> "GridConstants":
+        """Literal constants, or the given ``opaque()`` arrays."""
+        if opaque is not None:
+            return GridConstants(opaque["lo"], opaque["cell"], opaque["inv_cell"], tuple(opaque["res"]))
+        v, V = GridConstants.values(grid), types.Vec3
+        return GridConstants(V(*v["lo"]), V(*v["cell"]), V(*v["inv_cell"]), tuple(v["res"]))
+
+
+class Traverser:
+    """Hit queries over one device grid.
+
+    storage: a ``gridrt.layout`` storage; gc: GridConstants; intersector: a name of
+    ``gridrt.intersect.NAMES``.
+    """
+
+    def __init__(self, storage, gc: GridConstants, intersector: str):
+        self.s, self.gc, self.name = storage, gc, isect.check_name(intersector)
+        self.t = storage.t
+
+    # -- DDA set-up and stepping ---------------------------------------------------------------
+    def _setup(self, o, d, tmin, tmax, active):
+        t, gc = self.t, self.gc
+        F, V, m = t.Float, t.Vec3, t.m
+        inf = dr.inf
+        inv = dr.rcp(d)
+        hi = gc.lo + gc.cell * V(*[F(r) for r in gc.res])
+        near, far = [], []
+        for a in range(3):
+            ta = (gc.lo[a] - o[a]) * inv[a]
+            tb = (hi[a] - o[a]) * inv[a]
+            inside = (o[a] >= gc.lo[a]) & (o[a] <= hi[a])
+            zero = d[a] == 0
+            near.append(dr.select(zero, dr.select(inside, -inf, inf), dr.minimum(ta, tb)))
+            far.append(dr.select(zero, dr.select(inside, inf, -inf), dr.maximum(ta, tb)))
+        t0 = dr.maximum(dr.maximum(F(tmin), near[0]), dr.maximum(near[1], near[2]))
+        t1 = dr.minimum(dr.minimum(F(tmax), far[0]), dr.minimum(far[1], far[2]))
+        finite = dr.all(dr.isfinite(o)) & dr.all(dr.isfinite(d)) & dr.any(d != 0)
+        ok = m.Bool(active) & finite & (t0 <= t1)
+        p = o + t0 * d
+        cell, tnext, tdelta, step = [], [], [], []
+        for a in range(3):
+            n = gc.res[a]
+            c = m.Int32(dr.floor((p[a] - gc.lo[a]) * gc.inv_cell[a]))
+            c = dr.clip(c, 0, n - 1)
+            pos = d[a] > 0
+            neg = d[a] < 0
+            edge = gc.lo[a] + F(dr.select(pos, c + 1, c)) * gc.cell[a]
+            tn = dr.select(pos | neg, (edge - o[a]) * inv[a], inf)
+            cell.append(c)
+            tnext.append(tn)
+            tdelta.append(dr.select(pos | neg, gc.cell[a] * dr.abs(inv[a]), inf))
+            step.append(dr.select(pos, 1, dr.select(neg, -1, 0)))
+        return ok, t0, t1, m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step)
+
+    def _cell_index(self, c):
+        nx, ny = self.gc.res[0], self.gc.res[1]
+        return self.t.m.UInt32(c.x + nx * (c.y + ny * c.z))
+
+    def _advance(self, cell, tnext, tdelta, step):
+        """Step into the neighbour across the nearest cell wall; False once outside the grid."""
+        mx = (tnext.x <= tnext.y) & (tnext.x <= tnext.z)
+        my = ~mx & (tnext.y <= tnext.z)
+        mz = ~mx & ~my
+        m = self.t.m
+        mask = m.Array3b(mx, my, mz)
+        cell = cell + dr.select(mask, step, 0)
+        tnext = dr.select(mask, tnext + tdelta, tnext)
+        res = self.gc.res
+        inside = ((cell.x >= 0) & (cell.x < res[0]) & (cell.y >= 0) & (cell.y < res[1]) &
+                  (cell.z >= 0) & (cell.z < res[2]))
+        return cell, tnext, inside
+
+    # -- queries ---------------------------------------------------------------------------------
+    @dr.syntax
+    def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
+        """Closest hit: (hit Bool, t Float, tri UInt32 (INVALID on miss), u, v)."""
+        t, m = self.t, self.t.m
+        F = t.Float
+        ray = isect.prepare(self.name, o, d)
+        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        best_t = F(dr.inf)
+        best_tri = m.UInt32(INVALID)
+        best_u = F(0)
+        best_v = F(0)
+        while search:
+            start, end = self.s.cell(self._cell_index(cell), search)
+            k = m.UInt32(start)
+            while search & (k < end):
+                tri = self.s.ref(k, search)
+                v0, v1, v2 = self.s.triangle(tri, search)
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, dr.minimum(t1, best_t))
+                hit &= search & (th < best_t)
+                best_t = dr.select(hit, th, best_t)
+                best_tri = dr.select(hit, tri, best_tri)
+                best_u = dr.select(hit, u, best_u)
+                best_v = dr.select(hit, v, best_v)
+                k += 1
+            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+            search &= (best_t > t_exit) & (t_exit <= t1) & inside
+        found = best_tri != INVALID
+        return found, dr.select(found, best_t, dr.inf), best_tri, best_u, best_v
+
+    @dr.syntax
+    def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
+        """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool."""
+        m = self.t.m
+        ray = isect.prepare(self.name, o, d)
+        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        blocked = m.Bool(False)
+        while search:
+            start, end = self.s.cell(self._cell_index(cell), search)
+            k = m.UInt32(start)
+            while search & (k < end):
+                tri = self.s.ref(k, search)
+                v0, v1, v2 = self.s.triangle(tri, search)
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
+                blocked |= search & hit
+                search &= ~hit
+                k += 1
+            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+            search &= (t_exit <= t1) & inside
+        return blocked
+
+    @dr.syntax
+    def transmittance(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
+        """Product of (1 - opacity) over every triangle crossed in [tmin, tmax]: Float."""
+        t, m = self.t, self.t.m
+        F = t.Float
+        ray = isect.prepare(self.name, o, d)
+        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        trans = F(dr.select(search, 1.0, 1.0))
+        t_enter = F(t0)
+        while search:
+            start, end = self.s.cell(self._cell_index(cell), search)
+            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            k = m.UInt32(start)
+            while search & (k < end):
+                tri = self.s.ref(k, search)
+                v0, v1, v2 = self.s.triangle(tri, search)
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
+                own = search & hit & (th >= t_enter) & ((th < t_exit) | (t_exit >= t1))
+                if own:
+                    mat = self.s.material(self.s.face_material(tri, own), own)
+                    trans *= 1.0 - mat.opacity
+                search &= trans > 0
+                k += 1
+            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+            search &= (t_exit <= t1) & inside
+            t_enter = F(t_exit)
+        return trans
+
+    @dr.syntax
+    def collect(self, o, d, tmin, tmax, out_t, out_tri, out_u, out_v, counts, capacity: int, active=True):
+        """Every crossing in [tmin, tmax], written unordered into per-ray slots.
+
+        out_*: flat (R * capacity,) buffers; counts: (R,) UInt32 zeros, incremented per crossing
+        (it may exceed capacity: the caller then retries with more room).
+        """
+        t, m = self.t, self.t.m
+        F = t.Float
+        ray = isect.prepare(self.name, o, d)
+        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        idx = dr.arange(m.UInt32, dr.width(search))
+        t_enter = F(t0)
+        while search:
+            start, end = self.s.cell(self._cell_index(cell), search)
+            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            k = m.UInt32(start)
+            while search & (k < end):
+                tri = self.s.ref(k, search)
+                v0, v1, v2 = self.s.triangle(tri, search)
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
+                own = search & hit & (th >= t_enter) & ((th < t_exit) | (t_exit >= t1))
+                slot = dr.scatter_inc(counts, idx, own)
+                keep = own & (slot < capacity)
+                j = idx * capacity + slot
+                dr.scatter(out_t, th, j, keep)
+                dr.scatter(out_tri, tri, j, keep)
+                dr.scatter(out_u, u, j, keep)
+                dr.scatter(out_v, v, j, keep)
+                k += 1
+            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+            search &= (t_exit <= t1) & inside
+            t_enter = F(t_exit)

@@ -1,0 +1,239 @@
+"""Whitted shading on the grid: local Phong with shadow rays, reflection and refraction.
+
+The model is docs/whitted.md, exactly. ``Shader`` compiles only the effects a scene uses
+(``Scene.features()``): an opaque scene's kernel has no refraction code and no transmittance
+loop, a scene without mirrors no reflection path. ``general=True`` keeps every effect, which the
+tests use to show that specialisation changes the kernel and not the image.
+
+Two ray trees: ``trace_list`` (the paper's: one secondary ray per hit, a symbolic loop over
+bounces inside one kernel) and ``trace_tree`` (both rays followed, as a wavefront: each level's
+rays are compacted with ``dr.compress`` and shaded in one pass, results scattered to pixels).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+
+from .scene import Scene
+from .traverse import INVALID, Traverser
+
+EPS = 1e-4
+"""Secondary rays start EPS * (1 + max|p_i|) off the surface along the geometric normal."""
+
+
+@dataclass
+class Hit:
+    p: object
+    ng: object          # geometric normal, facing the incoming ray
+    n: object           # shading normal, facing the incoming ray
+    entering: object    # Bool: the ray arrived on the front side (before flipping)
+    mat: object         # MaterialRecord
+
+
+class Shader:
+    """Shading of one scene over one traverser.
+
+    scene: the Scene (lights, ambient, background, features); traverser: a ``Traverser``;
+    opaque: None to bake lights and colours into the kernel as literals, else the arrays of
+    ``Shader.opaque(scene, types)`` (kernel parameters, as RT(GPU) keeps them in global memory).
+    """
+
+    def __init__(self, scene: Scene, traverser: Traverser, opaque: dict | None = None, general: bool = False):
+        self.tr = traverser
+        self.s = traverser.s
+        self.t = traverser.t
+        self.features = self.compiled_features(scene, general)
+        self.max_depth = scene.max_depth
+        c = opaque if opaque is not None else self.constants(scene, lambda x: self.t.Vec3(*x))
+        self.lights, self.background, self.ambient = c["lights"], c["background"], c["ambient"]
+
+    @staticmethod
+    def constants(scene: Scene, make) -> dict:
+        as_list = lambda a: [float(x) for x in a]
+        return {"lights": [(make(as_list(lt.position)), make(as_list(lt.intensity))) for lt in scene.lights],
+                "background": make(as_list(scene.background)), "ambient": make(as_list(scene.ambient))}
+
+    @staticmethod
+    def opaque(scene: Scene, types) -> dict:
+        return Shader.constants(scene, lambda x: dr.opaque(types.Vec3, x))
+
+    @staticmethod
+    def compiled_features(scene: Scene, general: bool = False) -> dict[str, bool]:
+        """The effects compiled into the kernel: the scene's own, or all of them."""
+        f = scene.features()
+        if general:
+            f = {k: True for k in f}
+            f["normals"] = scene.normals is not None
+        return f
+
+    # -- pieces -----------------------------------------------------------------------------------
+    def offset(self, p, ng, direction):
+        """Origin of a ray leaving p in ``direction``: pushed to that side of the surface."""
+        scale = EPS * (1.0 + dr.max(dr.abs(p)))
+        side = dr.select(dr.dot(ng, direction) >= 0, 1.0, -1.0)
+        return p + ng * (scale * side)
+
+    def surface(self, tri, u, v, d, active):
+        t = self.t
+        v0, v1, v2 = self.s.triangle(tri, active)
+        p = v0 * (1.0 - u - v) + v1 * u + v2 * v
+        ng = dr.normalize(dr.cross(v1 - v0, v2 - v0))
+        n = ng
+        if self.features["normals"]:
+            n0, n1, n2 = self.s.normals(tri, active)
+            ni = n0 * (1.0 - u - v) + n1 * u + n2 * v
+            length = dr.norm(ni)
+            n = dr.select(length > 0, ni / length, ng)
+        front = dr.dot(ng, d) < 0
+        flip = dr.select(front, 1.0, -1.0)
+        mat = self.s.material(self.s.face_material(tri, active), active)
+        return Hit(p, ng * flip, n * flip, front, mat)
+
+    def local(self, h: Hit, d, active):
+        """Ambient + Phong of every point light, each attenuated by its shadow ray (Vec3)."""
+        t = self.t
+        V, F = t.Vec3, t.Float
+        out = V(0)
+        if self.features["ambient"]:
+            out += h.mat.ka * self.ambient
+        for pos, intensity in self.lights:
+            to_light = pos - h.p
+            r2 = dr.squared_norm(to_light)
+            ldir = to_light * dr.rsqrt(r2)
+            ndl = dr.dot(h.n, ldir)
+            lit = active & (ndl > 0)
+            o = self.offset(h.p, h.ng, ldir)
+            seg = pos - o
+            dist = dr.norm(seg)
+            sdir = seg / dist
+            if self.features["transmittance"]:
+                shadow = self.tr.transmittance(o, sdir, 0.0, dist, lit)
+            else:
+                shadow = dr.select(self.tr.occluded(o, sdir, 0.0, dist, lit), 0.0, 1.0)
+            colour = h.mat.kd * dr.maximum(ndl, 0.0)
+            if self.features["specular"]:
+                refl = 2.0 * ndl * h.n - ldir
+                rv = dr.maximum(dr.dot(refl, -d), 0.0)
+                spec = dr.select(h.mat.ns == 0, 1.0, dr.power(rv, h.mat.ns))
+                colour += h.mat.ks * spec
+            out += dr.select(lit, colour * intensity * (shadow / r2), 0.0)
+        return out
+
+    @staticmethod
+    def reflect(d, n):
+        return d - 2.0 * dr.dot(d, n) * n
+
+    def refract(self, d, h: Hit):
+        """Snell refraction of d at h; total internal reflection falls back to the mirror direction."""
+        eta = dr.select(h.entering, dr.rcp(h.mat.ior), h.mat.ior)
+        cos_i = -dr.dot(d, h.n)
+        k = 1.0 - eta * eta * (1.0 - cos_i * cos_i)
+        tir = k < 0
+        t_dir = eta * d + (eta * cos_i - dr.sqrt(dr.maximum(k, 0.0))) * h.n
+        return dr.normalize(dr.select(tir, self.reflect(d, h.n), t_dir))
+
+    @property
+    def bounces(self) -> bool:
+        return self.max_depth > 0 and (self.features["reflection"] or self.features["refraction"])
+
+    # -- the ray list (the paper's) ---------------------------------------------------------------
+    @dr.syntax
+    def trace_list(self, o, d, active=True):
+        """Radiance (Vec3) along primary rays o + t d (unit d), following one secondary ray per hit."""
+        t, m = self.t, self.t.m
+        V, F = t.Vec3, t.Float
+        radiance = V(0)
+        weight = F(1)
+        depth = m.UInt32(0)
+        alive = m.Bool(active)
+        if self.bounces:
+            while alive:
+                hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, alive)
+                radiance += dr.select(alive & ~hit, self.background * weight, 0.0)
+                alive &= hit
+                h = self.surface(tri, u, v, d, alive)
+                radiance += dr.select(alive, self.local(h, d, alive) * weight, 0.0)
+                nd = V(d)
+                w = F(0)
+                if self.features["reflection"]:
+                    mirror = h.mat.kr > 0
+                    nd = dr.select(mirror, self.reflect(d, h.n), nd)
+                    w = dr.select(mirror, h.mat.kr, w)
+                if self.features["refraction"]:
+                    glass = (w == 0) & (h.mat.opacity < 1)
+                    nd = dr.select(glass, self.refract(d, h), nd)
+                    w = dr.select(glass, 1.0 - h.mat.opacity, w)
+                depth += 1
+                alive &= (w > 0) & (depth <= self.max_depth)
+                o = self.offset(h.p, h.ng, nd)
+                d = nd
+                weight *= w
+        else:
+            hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, alive)
+            h = self.surface(tri, u, v, d, hit)
+            radiance = dr.select(hit, self.local(h, d, hit), self.background)
+        return radiance
+
+    # -- the full ray tree -------------------------------------------------------------------------
+    def trace_tree(self, o, d, count=None):
+        """Radiance (Vec3, one per input ray) following reflection *and* refraction at every hit.
+
+        A wavefront: level k holds every ray of depth k with its pixel and weight. count: optional
+        dict accumulating rays per kind on the host.
+        """
+        t, m = self.t, self.t.m
+        V, F, U = t.Vec3, t.Float, m.UInt32
+        n = dr.width(o)
+        image = dr.zeros(V, n)
+        pixel = dr.arange(U, n)
+        weight = dr.full(F, 1.0, n)
+        kinds = {"primary": n}
+        for level in range(self.max_depth + 1):
+            if dr.width(pixel) == 0:
+                break
+            hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, True)
+            h = self.surface(tri, u, v, d, hit)
+            contrib = dr.select(hit, self.local(h, d, hit), self.background) * weight
+            dr.scatter_add(image, contrib, pixel)
+            if level == self.max_depth or not self.bounces:
+                break
+            children = []
+            if self.features["reflection"]:
+                children.append(("reflection", hit & (h.mat.kr > 0), self.reflect(d, h.n), h.mat.kr))
+            if self.features["refraction"]:
+                children.append(("refraction", hit & (h.mat.opacity < 1), self.refract(d, h), 1.0 - h.mat.opacity))
+            parts = []
+            for kind, mask, nd, w in children:
+                idx = dr.compress(mask)
+                kinds[kind] = kinds.get(kind, 0) + dr.width(idx)
+                if dr.width(idx) == 0:
+                    continue
+                g = lambda x: dr.gather(type(x), x, idx)
+                ndg = g(nd)
+                parts.append((g(pixel), self.offset(g(h.p), g(h.ng), ndg), ndg, g(weight) * g(F(w) + dr.zeros(F, dr.width(mask)))))
+            if not parts:
+                break
+            pixel, o, d, weight = (_concat([p[i] for p in parts]) for i in range(4))
+            dr.eval(pixel, o, d, weight)
+        if count is not None:
+            for k, c in kinds.items():
+                count[k] = count.get(k, 0) + c
+        return image
+
+
+def _concat(arrays):
+    """Concatenate Dr.Jit arrays (or Vec3 of them) along the lane axis."""
+    if len(arrays) == 1:
+        return arrays[0]
+    first = arrays[0]
+    if dr.depth(first) > 1:
+        return type(first)(*[_concat([a[i] for a in arrays]) for i in range(len(first))])
+    total = sum(dr.width(a) for a in arrays)
+    out = dr.empty(type(first), total)
+    offset = 0
+    for a in arrays:
+        w = dr.width(a)
+        dr.scatter(out, a, dr.arange(type(dr.zeros(dr.uint32_array_t(type(first)))), w) + offset)
+        offset += w
+    return out

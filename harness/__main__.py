@@ -1,0 +1,27 @@
+"""`python -m harness COMMAND ...`: each command lives in the harness module of its name."""
+import importlib
+import sys
+
+COMMANDS = {
+    "hits": "harness.hits",            # gridrt hits against Embree and the brute force
+    "validate": "harness.validate",    # images against Mitsuba's whitted integrator
+    "tables": "harness.tables",        # the paper's tables, regenerated
+    "ablate": "harness.ablate",        # sweeps and the speed-accuracy trade
+    "stability": "harness.stability",  # numerical stress report
+    "bench": "harness.bench",          # speed against Mitsuba on identical work
+}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"unknown command {argv[0]!r}", file=sys.stderr)
+        print("usage: python -m harness {" + ",".join(COMMANDS) + "} [options]", file=sys.stderr)
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    module = importlib.import_module(COMMANDS[argv[0]])
+    return int(module.main(argv[1:]) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
