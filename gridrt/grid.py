@@ -3,12 +3,14 @@
 Conventions (shared with the traversal):
 
 * The grid box is ``[lo, hi]`` with resolution ``res = (nx, ny, nz)`` and
-  ``cell_size = (hi - lo) / res``.
-* Cell ``(i, j, k)`` has linear index ``c = i + nx * (j + ny * k)``. It is the *closed* box with
-  centre ``lo + ((i, j, k) + 0.5) * cell_size`` and half-size ``cell_size / 2``: a triangle that
-  only touches a cell face, edge or corner belongs to that cell too, so a ray never misses a
-  triangle lying on a cell boundary, whichever of the two cells it is in when it gets there.
-* A point ``p`` lies in cell ``clip(floor((p - lo) / cell_size), 0, res - 1)`` per axis.
+  ``cell_size = (hi - lo) / res``. Grid coordinates of a point are ``g = (p - lo) / cell_size``
+  (float64), and the point lies in cell ``clip(floor(g), 0, res - 1)`` per axis.
+* Cell ``(i, j, k)`` has linear index ``c = i + nx * (j + ny * k)``. In grid coordinates it is the
+  *closed* unit cube ``[i, i+1] x [j, j+1] x [k, k+1]``: a triangle that only touches a cell face,
+  edge or corner belongs to that cell too, so a ray never misses a triangle lying on a cell
+  boundary, whichever of the two cells it is in when it gets there. Overlap is decided on the
+  triangle's grid coordinates, computed as above, so a vertex always belongs to the cell its
+  floor lookup names.
 * ``cell_start`` (nx*ny*nz + 1,) uint32 and ``tri_index`` (R,) uint32 are CSR arrays: the
   triangles of cell ``c`` are ``tri_index[cell_start[c]:cell_start[c + 1]]``, ascending.
 """
@@ -210,20 +212,19 @@ _PAIR_CHUNK = 1 << 17
 _CELL_CHUNK = 1 << 22
 """Cells counted at once when writing the CSR offsets."""
 _BYTES_PER_PAIR = 20   # kept pair while assembling: uint64 key twice (list + concatenation), uint32 index
-_BYTES_PER_TRI = 400   # per-triangle arrays: vertices, boxes, ranges
-_WORK_BYTES_PER_PAIR = 64 * 8  # live float64/int64 temporaries of one chunk, per pair
+_BYTES_PER_TRI = 300   # per-triangle arrays: grid coordinates, boxes, ranges
+_WORK_BYTES_PER_PAIR = 40 * 8  # live float64/int64 temporaries of one chunk, per pair
 
 
-def _pairs(ids, first, span, count):
+def _pairs(ids, span, count):
     """Candidate pairs of the triangles ``ids``, in chunks of at most ``_PAIR_CHUNK``.
 
-    first, span (F,3) int64: first candidate cell and number of cells per axis of each triangle;
-    count (F,) their product. Yields ``(sel, reps, i, j, k)``: ``sel`` the triangles of the chunk,
-    ``reps`` (len(sel),) how many of its pairs each has here, and the (M,) cell coordinates of the
-    pairs, triangle-major with cells in ascending linear order within a triangle.
+    span (F,3) int64: candidate cells per axis of each triangle; count (F,) their product.
+    Yields ``(sel, reps, d)``: ``sel`` the triangles of the chunk, ``reps`` (len(sel),) how many of
+    their pairs are in it, and ``d`` three (M,) int64 cell offsets from each triangle's first
+    candidate cell; pairs are triangle-major, cells in ascending linear order within a triangle.
     """
-    cnt = count[ids]
-    offsets = np.concatenate(([0], np.cumsum(cnt)))
+    offsets = np.concatenate(([0], np.cumsum(count[ids])))
     total = int(offsets[-1])
     for p0 in range(0, total, _PAIR_CHUNK):
         p1 = min(p0 + _PAIR_CHUNK, total)
@@ -234,40 +235,46 @@ def _pairs(ids, first, span, count):
         sel = ids[t0:t1]
         local = np.arange(p0, p1) - np.repeat(offsets[t0:t1], reps)
         sx, sy = np.repeat(span[sel, 0], reps), np.repeat(span[sel, 1], reps)
-        i = np.repeat(first[sel, 0], reps) + local % sx
+        di = local % sx
         local //= sx
-        j = np.repeat(first[sel, 1], reps) + local % sy
-        k = np.repeat(first[sel, 2], reps) + local // sy
-        yield sel, reps, i, j, k
+        yield sel, reps, (di, local % sy, local // sy)
 
 
-def _overlap(rel, edges, reps, centre, half) -> np.ndarray:
-    """Separating axis test of triangles against closed cells, one (M,) bool per pair.
+def _add(terms):
+    out = terms[0]
+    for t in terms[1:]:
+        out = out + t
+    return out
 
-    rel (T,3,3) triangle vertices relative to ``lo``; edges: three (T,3) edge vectors; reps (T,)
-    pairs per triangle; centre: three (M,) cell-centre coordinates relative to ``lo``; half (3,).
-    A pair overlaps unless some axis separates the projections. Axes are the 3 box normals, the
-    9 cross products of box normals and edges, and the triangle normal. A zero axis (degenerate
-    triangle, or an edge parallel to a box normal) projects everything to 0 and never separates.
+
+def _overlap(w, reps, d) -> np.ndarray:
+    """Separating axis test of triangles against closed unit cells in grid coordinates.
+
+    w (T,3,3) triangle vertices in grid coordinates minus the triangle's first candidate cell
+    (an integer, so the subtraction is exact); reps (T,) pairs per triangle; d three (M,) cell
+    offsets. Returns (M,) bool, True where no axis separates. The box normals are not tested here:
+    the candidate ranges already are exactly their verdict. The axes are the 9 cross products of
+    box normals and edges, then the triangle normal; a zero axis (degenerate triangle, an edge
+    parallel to a box normal) projects everything to 0 and never separates.
     """
-    ones = np.ones(len(rel))
-    axes = [((ones,), (m,)) for m in range(3)]
+    # vertex minus cell centre, v[k][m]: rounded once from the exact value, as a point lookup is
+    v = [[np.repeat(w[:, k, m], reps) - (d[m] + 0.5) for m in range(3)] for k in range(3)]
+    edges = (w[:, 1] - w[:, 0], w[:, 2] - w[:, 1], w[:, 0] - w[:, 2])
+    axes = []
     for m in range(3):
         p, q = (m + 1) % 3, (m + 2) % 3
         for e in edges:  # u_m x e has components -e_q on axis p and e_p on axis q
             axes.append(((-e[:, q], e[:, p]), (p, q)))
-    normal = np.cross(edges[0], edges[1])
-    axes.append(((normal[:, 0], normal[:, 1], normal[:, 2]), (0, 1, 2)))
+    n = np.cross(edges[0], edges[1])
+    axes.append(((n[:, 0], n[:, 1], n[:, 2]), (0, 1, 2)))
 
-    keep = np.ones(len(centre[0]), dtype=bool)
+    keep = np.ones(len(d[0]), dtype=bool)
     for comps, dims in axes:
-        # the triangle's interval widened by the cell's radius, against the cell centre's projection
-        proj = sum(a[:, None] * rel[:, :, m] for a, m in zip(comps, dims))
-        r = sum(half[m] * np.abs(a) for a, m in zip(comps, dims))
-        low, high = proj.min(axis=1) - r, proj.max(axis=1) + r
-        s = sum(np.repeat(a, reps) * centre[m] for a, m in zip(comps, dims))
-        keep &= s >= np.repeat(low, reps)
-        keep &= s <= np.repeat(high, reps)
+        radius = np.repeat(_add([0.5 * np.abs(a) for a in comps]), reps)
+        comps = [np.repeat(a, reps) for a in comps]
+        proj = [_add([a * v[k][m] for a, m in zip(comps, dims)]) for k in range(3)]
+        keep &= np.minimum(np.minimum(proj[0], proj[1]), proj[2]) <= radius
+        keep &= np.maximum(np.maximum(proj[0], proj[1]), proj[2]) >= -radius
     return keep
 
 
@@ -308,11 +315,10 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
     optional (lo, hi) grid box, default ``grid_bounds(vertices, faces)``. Parts of triangles
     outside an explicit box are not stored.
 
-    Each triangle's bounding box gives its candidate cells; a separating axis test in float64
-    (Akenine-Moller: box normals, triangle normal, 9 edge cross products) keeps those it really
-    touches. Candidates are widened by a tiny tolerance so rounding can only add candidates, never
-    lose a touched cell; triangles whose box robustly spans at most one cell on all but one axis
-    touch every candidate and skip the test.
+    Each triangle's bounding box in grid coordinates gives its candidate cells (exactly those the
+    three box-normal axes do not separate); a separating axis test in float64 (Akenine-Moller: the
+    9 edge cross products and the triangle normal) keeps those it really touches. Triangles whose
+    box lies in one cell skip the test.
     """
     t_start = time.perf_counter()
     v, f = _check_mesh(vertices, faces)
@@ -332,18 +338,15 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
         raise _over_budget(res, cells, 0, needed, max_bytes)
 
     size = (hi - lo) / res
-    half = size / 2
-    tri = v[f]                                       # (F, vertex, axis)
-    tmin, tmax = tri.min(axis=1), tri.max(axis=1)
-    g_lo, g_hi = (tmin - lo) / size, (tmax - lo) / size
-    # a few ulps of slack, larger than the rounding here and in the overlap test (which grows
-    # with the box's distance from the origin measured in cells)
-    eps = 1e-9 + 1e-13 * (np.abs(lo) + np.abs(hi)) / size
-    first, last = np.floor(g_lo - eps), np.floor(g_hi + eps)
-    robust = (np.floor(g_lo + eps) == first) & (np.floor(g_hi - eps) == last) & (first >= 0) & (last < res)
+    g = (v[f] - lo) / size                 # (F, vertex, axis) grid coordinates, as a point lookup does
+    g_lo, g_hi = g.min(axis=1), g.max(axis=1)
+    # closed cells: [ceil(g_lo) - 1, floor(g_hi)] are exactly the cells whose slab meets the box
+    first, last = np.ceil(g_lo) - 1, np.floor(g_hi)
     inside = (last >= 0) & (first <= res - 1)
+    single = np.all((first == last) & inside, axis=1)
     first = np.clip(first, 0, res - 1).astype(np.int64)
     span = np.where(inside, np.clip(last, 0, res - 1).astype(np.int64) - first + 1, 0)
+    del g_lo, g_hi, last, inside
     count = span.prod(axis=1)
     candidates = int(count.sum())
     needed = _memory_needed(cells, candidates, len(f))
@@ -353,23 +356,20 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
         raise GridError(f"grid {'x'.join(map(str, res))} could hold up to {candidates:,} triangle "
                         "references, more than uint32 offsets allow; choose a coarser grid")
 
-    # A triangle in a single row of cells whose ends it reaches by more than the slack is
-    # connected, so it meets every cell of the row: no test needed.
-    easy = robust.all(axis=1) & ((span > 1).sum(axis=1) <= 1)
+    # A triangle inside one closed cell has every vertex in it, so no axis separates: no test.
     nx, ny = int(res[0]), int(res[1])
     keys = []
-    for ids, needs_test in ((np.flatnonzero(easy), False), (np.flatnonzero(~easy), True)):
-        for sel, reps, i, j, k in _pairs(ids, first, span, count):
+    for ids, needs_test in ((np.flatnonzero(single), False), (np.flatnonzero(~single), True)):
+        for sel, reps, d in _pairs(ids, span, count):
+            base = first[sel]
             tri_of = np.repeat(sel.astype(np.uint64), reps)
-            cell = (i + nx * (j + ny * k)).astype(np.uint64)
+            cell = (np.repeat(base[:, 0] + nx * (base[:, 1] + ny * base[:, 2]), reps)
+                    + d[0] + nx * (d[1] + ny * d[2])).astype(np.uint64)
             if needs_test:
-                t = tri[sel]
-                centre = ((i + 0.5) * size[0], (j + 0.5) * size[1], (k + 0.5) * size[2])
-                edges = (t[:, 1] - t[:, 0], t[:, 2] - t[:, 1], t[:, 0] - t[:, 2])
-                ok = _overlap(t - lo, edges, reps, centre, half)
+                ok = _overlap(g[sel] - base[:, None, :], reps, d)
                 tri_of, cell = tri_of[ok], cell[ok]
             keys.append((cell << np.uint64(32)) | tri_of)
-    del tri, tmin, tmax, g_lo, g_hi, first, last, robust, span, count
+    del g, first, span, count
 
     # sorting (cell << 32 | triangle) orders by cell, then by triangle within a cell
     key = np.concatenate(keys) if keys else np.zeros(0, np.uint64)

@@ -1,6 +1,7 @@
 """``Renderer``: build the grid and device data once, then render frames with cached kernels."""
 from __future__ import annotations
 
+import gc
 import time
 
 import drjit as dr
@@ -60,6 +61,7 @@ class Renderer:
                       "device_bytes": int(self.storage.bytes), "variant": self.variant.name,
                       "backend": self.backend, "features": Shader.compiled_features(scene, general)}
         self._frame = dr.freeze(self._trace_frame) if freeze else self._trace_frame
+        self._recorded = False
 
     def shader(self, inputs=None) -> Shader:
         """The traversal and shading pipeline over ``inputs`` (default: this renderer's own).
@@ -130,7 +132,7 @@ class Renderer:
             if self.scene.ray_tree == "tree":
                 L = self._trace_tree()
             else:
-                L = self._frame(self._inputs)
+                L = self._frozen_call()
             dr.eval(L)
             dr.sync_thread()
             t1 = time.perf_counter()
@@ -140,7 +142,24 @@ class Renderer:
         self.stats["frame_seconds"] = t1 - t0
         self.stats["kernel_seconds"] = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
         self.stats["kernels"] = len(hist)
+        self.stats["kernel_ops"] = sum(int(k.get("operation_count") or 0) for k in hist)
         return img.reshape(cam.height, cam.width, 3)
+
+    def _frozen_call(self):
+        # While a frozen function records, a garbage collection that frees another renderer's
+        # textures would enqueue host work that cannot be recorded, and Dr.Jit aborts the process.
+        # So collect before, and keep the collector off while the frame runs.
+        enabled = gc.isenabled()
+        if not self._recorded:
+            gc.collect()
+        gc.disable()
+        try:
+            L = self._frame(self._inputs)
+        finally:
+            if enabled:
+                gc.enable()
+        self._recorded = True
+        return L
 
     def _trace_tree(self):
         shader = self.shader()

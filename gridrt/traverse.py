@@ -17,6 +17,8 @@ from . import intersectors as isect
 from .grid import Grid
 
 INVALID = 0xFFFFFFFF
+SAME_CROSSING = 1e-6
+"""Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
 
 
 @dataclass
@@ -174,7 +176,8 @@ class Traverser:
         F = t.Float
         ray = isect.prepare(self.name, o, d)
         search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
-        trans = F(dr.select(search, 1.0, 1.0))
+        trans = F(1.0)
+        last_t = F(-dr.inf)
         t_enter = F(t0)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
@@ -185,9 +188,13 @@ class Traverser:
                 v0, v1, v2 = self.s.triangle(tri, search)
                 hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
                 own = search & hit & (th >= t_enter) & ((th < t_exit) | (t_exit >= t1))
+                # A ray through a shared edge or vertex hits every triangle there at one t: that
+                # is one crossing of the surface, not several.
+                own &= dr.abs(th - last_t) > SAME_CROSSING * dr.abs(th)
                 if own:
                     mat = self.s.material(self.s.face_material(tri, own), own)
                     trans *= 1.0 - mat.opacity
+                    last_t = F(th)
                 search &= trans > 0
                 k += 1
             cell, tnext, inside = self._advance(cell, tnext, tdelta, step)

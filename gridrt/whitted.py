@@ -227,7 +227,7 @@ def _concat(arrays):
     if len(arrays) == 1:
         return arrays[0]
     first = arrays[0]
-    if dr.depth(first) > 1:
+    if dr.depth_v(first) > 1:
         return type(first)(*[_concat([a[i] for a in arrays]) for i in range(len(first))])
     total = sum(dr.width(a) for a in arrays)
     out = dr.empty(type(first), total)

@@ -1,0 +1,107 @@
+"""`gridrt render | info`: the command line."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import variants
+
+
+def _grid_arg(text: str):
+    if text == "auto":
+        return "auto"
+    parts = text.lower().replace("x", ",").split(",")
+    try:
+        vals = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"grid must be 'auto', N or NX,NY,NZ, got {text!r}") from None
+    if len(vals) not in (1, 3) or min(vals) < 1:
+        raise argparse.ArgumentTypeError(f"grid must be 'auto', N or NX,NY,NZ with positive sizes, got {text!r}")
+    return vals[0] if len(vals) == 1 else tuple(vals)
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gridrt", description="Uniform-grid Whitted ray tracer (Cioli et al. 2011) in Dr.Jit")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("render", help="render a scene file to PNG (sRGB) or EXR (linear)")
+    r.add_argument("scene", help="scene file (.toml)")
+    r.add_argument("-o", "--output", required=True, help="output image (.png or .exr)")
+    r.add_argument("--variant", default="gpu-ii", choices=variants.NAMES)
+    r.add_argument("--backend", choices=("cuda", "llvm"))
+    r.add_argument("--grid", type=_grid_arg, help="'auto', N or NX,NY,NZ (default: the scene's)")
+    r.add_argument("--spp", type=_positive, help="n: n x n samples per pixel (default: the scene's)")
+    r.add_argument("--width", type=_positive)
+    r.add_argument("--height", type=_positive)
+    r.add_argument("--frames", type=_positive, default=1, help="render this many frames and report the median")
+    i = sub.add_parser("info", help="print a scene's row of the paper's Tables II-IV and its grid's stats")
+    i.add_argument("scenes", nargs="+", help="scene files (.toml)")
+    i.add_argument("--grid", type=_grid_arg, help="grid spec (default: the scene's)")
+    return p
+
+
+def _render(args) -> int:
+    import numpy as np
+
+    from .image import write_image
+    from .render import Renderer
+    from .sceneio import load_scene
+
+    overrides = {k: getattr(args, k) for k in ("width", "height") if getattr(args, k)}
+    scene = load_scene(args.scene, **overrides)
+    if not args.output.lower().endswith((".png", ".exr", ".hdr", ".jpg", ".jpeg", ".tif", ".tiff")):
+        raise ValueError(f"output {args.output!r}: use a .png (sRGB) or .exr (linear) name")
+    r = Renderer(scene, args.variant, backend=args.backend, grid=args.grid, spp=args.spp)
+    walls, kernels = [], []
+    for _ in range(args.frames):
+        img = r.render()
+        walls.append(r.stats["frame_seconds"])
+        kernels.append(r.stats["kernel_seconds"])
+    write_image(args.output, img)
+    g = r.grid.stats
+    wall, kern = float(np.median(walls)), float(np.median(kernels))
+    print(f"{scene.name}: {scene.camera.width}x{scene.camera.height} {args.variant} on {r.backend}, grid "
+          f"{'x'.join(map(str, g.resolution))} built in {g.build_seconds:.3f} s; frame {wall * 1e3:.1f} ms "
+          f"({1.0 / wall:.1f} fps), kernels {kern * 1e3:.1f} ms -> {args.output}")
+    return 0
+
+
+def _info(args) -> int:
+    from .grid import build_grid
+    from .sceneio import load_scene
+
+    head = f"{'scene':<24} {'objects':>7} {'lights':>6} {'triangles':>10} {'degenerate':>10}  {'grid':<12} {'refs':>9} {'empty':>6} {'mean':>6} {'max':>5} {'MiB':>7} {'build s':>7}"
+    print(head)
+    for path in args.scenes:
+        s = load_scene(path)
+        g = build_grid(s.vertices, s.faces, s.grid if args.grid is None else args.grid).stats
+        print(f"{s.name:<24} {s.num_objects:>7} {s.num_lights:>6} {s.num_triangles:>10,} {s.degenerate_faces:>10}  "
+              f"{'x'.join(map(str, g.resolution)):<12} {g.references:>9,} {g.empty_fraction:>6.1%} "
+              f"{g.mean_per_nonempty:>6.1f} {g.max_per_cell:>5} {g.bytes / 2**20:>7.2f} {g.build_seconds:>7.3f}")
+    return 0
+
+
+def main(argv=None) -> int:
+    from .backend import BackendError
+    from .grid import GridError
+    from .scene import SceneError
+
+    args = _parser().parse_args(argv)
+    try:
+        return _render(args) if args.command == "render" else _info(args)
+    except (SceneError, GridError, BackendError, ValueError, OSError) as e:
+        print(f"gridrt {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

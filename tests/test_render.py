@@ -1,0 +1,173 @@
+"""The renderer against closed-form answers, across every variant (LLVM backend)."""
+import numpy as np
+import pytest
+
+import gridrt
+from gridrt import Material, Renderer
+from gridrt.variants import NAMES
+
+from . import analytic
+
+VARIANTS = list(NAMES)
+
+
+def render(scene, variant, **kw):
+    return Renderer(scene, variant, backend="llvm", **kw).render()
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return analytic.inside_sphere()
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_inside_sphere_is_half(sphere, variant):
+    img = render(sphere, variant)
+    # fp16 stores vertices in half precision: the sphere is no longer unit, 1/r^2 moves ~1e-3.
+    tol = 3e-3 if variant == "fp16" else 1e-4
+    assert np.abs(img - 0.5).max() < tol
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_mirror_shows_the_wall(variant):
+    img = render(analytic.mirror_and_wall(), variant)
+    h, w, _ = img.shape
+    centre = img[h // 4: 3 * h // 4, w // 4: 3 * w // 4].reshape(-1, 3)
+    assert np.abs(centre - analytic.WALL_COLOUR).max() < 1e-6
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_glass_slab_displacement(variant):
+    scene = analytic.glass_slab()
+    r = Renderer(scene, variant, backend="llvm")
+    theta = np.radians(35.0)
+    predicted_edge = -analytic.slab_exit_x(0.0, theta)   # x0 whose ray lands on x = 0
+    x0 = np.linspace(predicted_edge - 0.05, predicted_edge + 0.05, 1001)
+    t = r.types
+    n = len(x0)
+    F = t.Float
+    o = t.Vec3(F(x0), F(np.ones(n)), F(np.zeros(n)))
+    d = t.Vec3(F(np.full(n, np.sin(theta))), F(np.full(n, -np.cos(theta))), F(np.zeros(n)))
+    L = r.shader().trace_list(o, d)
+    green = L.y.numpy() > 0.5
+    red = L.x.numpy() > 0.5
+    assert np.all(green ^ red)
+    edge = x0[np.argmax(green)]                            # first ray landing on the green side
+    assert not green[0] and green[-1]
+    # Each secondary ray starts 1e-4 (1 + max|p|) off the surface, which moves the landing point by
+    # about that times tan(theta) per interface (~2e-4 here); a wrong ior (1.4) would move it by 1.4e-2.
+    assert abs(edge - predicted_edge) < (5e-4 if variant != "fp16" else 2e-3)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_transparent_occluder_leaves_seventy_percent(variant):
+    lit = render(analytic.shadow_scene(None), variant)
+    shaded = render(analytic.shadow_scene(0.3), variant)
+    ratio = shaded[..., 0] / lit[..., 0]
+    in_shadow = ratio < 0.99
+    assert 0.05 < in_shadow.mean() < 0.9
+    np.testing.assert_allclose(ratio[in_shadow], 0.7, atol=1e-5)
+    np.testing.assert_allclose(ratio[~in_shadow], 1.0, atol=1e-5)
+
+
+def all_effects_scene(width=64, height=48, ray_tree="list"):
+    """Mirror sphere, glass sphere, diffuse floor, two lights: every effect of the model."""
+    a = analytic.icosphere(2, 0.6, (-0.7, 0.6, 0))
+    b = analytic.icosphere(2, 0.5, (0.7, 0.5, 0.3))
+    fl = analytic.quad([-4, 0, -4], [8, 0, 0], [0, 0, 8])
+    v, f, mids, oids = analytic.combine([(a[0], a[1], 0), (b[0], b[1], 1), (fl[0], fl[1], 2)])
+    mats = [Material("mirror", kd=[0.1] * 3, ks=[0.6] * 3, ns=40, reflectivity=0.7, ka=[0.1] * 3),
+            Material("glass", kd=[0.05] * 3, ks=[0.5] * 3, ns=60, opacity=0.2, ior=1.5),
+            Material("floor", kd=[0.7, 0.6, 0.4], ka=[0.7, 0.6, 0.4])]
+    return gridrt.Scene(v, f, mats, mids, gridrt.Camera([0, 1.5, 4], [0, 0.4, 0], fov=40, width=width, height=height),
+                        lights=[gridrt.Light([2, 4, 3], [20, 20, 20]), gridrt.Light([-3, 3, 1], [6, 5, 4])],
+                        object_ids=oids, background=[0.1, 0.1, 0.2], ambient=[0.15] * 3, max_depth=5,
+                        ray_tree=ray_tree, grid=4)
+
+
+def test_layout_only_variants_agree():
+    scene = all_effects_scene()
+    ref = render(scene, "gpu")
+    assert np.abs(render(scene, "gpu-ml") - ref).max() <= 1e-6
+    ii = render(scene, "gpu-ii")
+    assert np.abs(render(scene, "cpu-ii") - ii).max() <= 1e-6
+
+
+def test_list_and_tree_agree():
+    a = render(all_effects_scene(ray_tree="list"), "gpu-ii")
+    b = render(all_effects_scene(ray_tree="tree"), "gpu-ii")
+    assert np.abs(a - b).max() <= 1e-5
+
+
+def test_tree_follows_both_rays():
+    scene = all_effects_scene(ray_tree="tree")
+    mats = list(scene.materials)
+    mats[1] = Material("glassy-mirror", kd=[0.05] * 3, opacity=0.2, ior=1.5, reflectivity=0.3)
+    both = scene.replace(materials=mats)
+    with pytest.raises(gridrt.SceneError, match="glassy-mirror"):
+        scene.replace(materials=mats, ray_tree="list")
+    r = Renderer(both, "gpu-ii", backend="llvm")
+    img = r.render()
+    assert np.isfinite(img).all()
+    assert r.stats["rays"]["reflection"] > 0 and r.stats["rays"]["refraction"] > 0
+    # The reflected part adds light wherever the material is seen.
+    no_refl = Renderer(scene, "gpu-ii", backend="llvm").render()
+    assert (img - no_refl).max() > 1e-3
+
+
+def _kernel_ops(renderer):
+    renderer.render()
+    return renderer.stats["kernel_ops"]
+
+
+def diffuse_only_scene():
+    s = all_effects_scene(width=48, height=36)
+    mats = [Material(m.name, kd=m.kd, ka=m.ka) for m in s.materials]
+    return s.replace(materials=mats)
+
+
+def test_kernel_carries_only_the_scene_effects():
+    diffuse = diffuse_only_scene()
+    assert not any(diffuse.features()[k] for k in ("reflection", "refraction", "transmittance", "specular"))
+    special = Renderer(diffuse, "gpu-ii", backend="llvm", freeze=False)
+    general = Renderer(diffuse, "gpu-ii", backend="llvm", general=True, freeze=False)
+    full = Renderer(all_effects_scene(48, 36), "gpu-ii", backend="llvm", freeze=False)
+    ops_special, ops_general, ops_full = _kernel_ops(special), _kernel_ops(general), _kernel_ops(full)
+    # Measured: 1878 operations specialised, 2451 general; the traversal loops dominate both.
+    assert ops_special < 0.85 * ops_full
+    assert ops_special < 0.85 * ops_general
+    np.testing.assert_allclose(special.render(), general.render(), atol=1e-6)
+
+
+def test_frames_reuse_the_kernel_and_match():
+    scene = all_effects_scene(32, 24)
+    r = Renderer(scene, "gpu-ii", backend="llvm")
+    first = r.render()
+    second = r.render()
+    assert np.array_equal(first, second)
+    assert r.stats["kernels"] >= 1 and r.stats["kernel_seconds"] > 0
+
+
+def test_supersampling_averages_strata():
+    scene = all_effects_scene(16, 12)
+    one = render(scene, "gpu-ii", spp=1)
+    four = render(scene, "gpu-ii", spp=2)
+    assert four.shape == one.shape
+    assert 0 < np.abs(four - one).mean() < 0.05
+
+
+def test_no_nan_and_primary_hits():
+    scene = all_effects_scene(32, 24)
+    r = Renderer(scene, "gpu-ii", backend="llvm")
+    t, tri = r.primary_hits()
+    assert t.shape == (24, 32) and tri.shape == (24, 32)
+    assert (tri >= 0).mean() > 0.5 and np.all(np.isinf(t[tri < 0]))
+    assert np.isfinite(r.render()).all()
+
+
+def test_cuda_without_gpu_is_a_clear_error():
+    from gridrt.backend import has_cuda
+    if has_cuda():
+        pytest.skip("a GPU is present")
+    with pytest.raises(gridrt.BackendError, match="cuda"):
+        Renderer(all_effects_scene(8, 6), "gpu-ii", backend="cuda")
