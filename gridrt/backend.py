@@ -125,3 +125,26 @@ def array_module(backend: str):
 
 
 configure_libllvm()
+
+
+def device_name(backend: str) -> str:
+    """The GPU's name (nvidia-smi) for 'cuda', else the CPU model and core count."""
+    if backend == "cuda":
+        try:
+            out = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version", "--format=csv,noheader"],
+                                 capture_output=True, text=True, timeout=10)
+            if out.returncode == 0 and out.stdout.strip():
+                return out.stdout.strip().splitlines()[0]
+        except (OSError, subprocess.SubprocessError):
+            pass
+        return "CUDA GPU"
+    model = "CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores"

@@ -1,0 +1,75 @@
+"""`python -m harness.contact_sheet`: every scene in scenes/ rendered with gpu-ii, on one sheet.
+
+Writes results/scenes.png. Scenes render at their own aspect ratio, scaled to --width pixels wide.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def scene_paths(root="scenes") -> list[str]:
+    return sorted(glob.glob(os.path.join(root, "*.toml")))
+
+
+def render_all(paths, width=320, variant="gpu-ii", backend=None, log=print):
+    from gridrt import Renderer
+    from gridrt.sceneio import load_scene
+
+    out = []
+    for i, path in enumerate(paths):
+        base = load_scene(path)
+        h = max(1, round(width * base.camera.height / base.camera.width))
+        scene = load_scene(path, width=width, height=h)
+        t0 = time.perf_counter()
+        r = Renderer(scene, variant, backend=backend)
+        img = r.render()
+        log(f"[{i + 1}/{len(paths)}] {scene.name}: {scene.num_triangles:,} triangles, "
+            f"{time.perf_counter() - t0:.1f} s")
+        out.append((scene, img))
+    return out
+
+
+def sheet(rendered, path, columns=4):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gridrt.image import srgb_encode
+
+    rows = (len(rendered) + columns - 1) // columns
+    fig, axes = plt.subplots(rows, columns, figsize=(4 * columns, 3.4 * rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, (scene, img) in zip(axes.flat, rendered):
+        ax.imshow(srgb_encode(img))
+        ax.set_title(f"{scene.name}\n{scene.num_objects} objects, {scene.num_lights} lights, "
+                     f"{scene.num_triangles:,} triangles", fontsize=9)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m harness.contact_sheet", description=__doc__)
+    p.add_argument("--scenes", nargs="*", help="scene files (default: scenes/*.toml)")
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--backend", choices=("cuda", "llvm"))
+    p.add_argument("-o", "--output", default="results/scenes.png")
+    a = p.parse_args(argv)
+    rendered = render_all(a.scenes or scene_paths(), a.width, backend=a.backend)
+    print("wrote", sheet(rendered, a.output))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
