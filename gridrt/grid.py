@@ -59,6 +59,10 @@ def _extent(lo, hi) -> np.ndarray:
     return ext
 
 
+AUTO_MAX_CELLS_PER_TRIANGLE = 32
+"""Cap of 'auto': a cube asks for 27 cells per triangle, the Dragon 95, a flat heightfield thousands."""
+
+
 def _round_cells(x: np.ndarray) -> np.ndarray:
     return np.maximum(1, np.floor(x + 0.5)).astype(np.int64)
 
@@ -70,7 +74,8 @@ def resolve_resolution(spec, lo, hi, num_triangles) -> tuple[int, int, int]:
     lo, hi: (3,) bounds of the (padded) grid box. ``'auto'`` is Thrane and Simonsen's rule:
     ``3 * cbrt(N)`` cells (rounded, at least 1) along the shortest axis, cubic cells, the other
     axes ``ceil(extent / cell)``; axes thinner than 1/1000 of the longest are not candidates for
-    "shortest" (they get one cell). ``{'density': lam}``: ``extent * (lam * N / volume)^(1/3)``
+    "shortest" (they get one cell); where that asks for more than ``AUTO_MAX_CELLS_PER_TRIANGLE``
+    cells per triangle (flat and elongated scenes) every axis is scaled down alike to that many. ``{'density': lam}``: ``extent * (lam * N / volume)^(1/3)``
     cells per axis, rounded, at least 1, i.e. about ``lam`` cells per triangle.
 
     Raises GridError (a ValueError) for a non-positive, non-integer or bool size, a tuple of the
@@ -92,6 +97,10 @@ def resolve_resolution(spec, lo, hi, num_triangles) -> tuple[int, int, int]:
         # the tolerance keeps an axis exactly as long as the shortest at n cells despite rounding
         res = np.maximum(1, np.ceil(ext * n / ext[axis] - 1e-9)).astype(np.int64)
         res[axis] = n
+        cap = max(AUTO_MAX_CELLS_PER_TRIANGLE * n_tri, 1)
+        if np.prod(res.astype(np.float64)) > cap:
+            # Flat or elongated scenes: the rule would spend most cells on empty space.
+            res = _round_cells(res * (cap / np.prod(res.astype(np.float64))) ** (1.0 / 3.0))
         return tuple(int(r) for r in res)
 
     if isinstance(spec, dict):
@@ -129,8 +138,8 @@ _PAD_ABS = 1e-6
 the origin must still see the mesh strictly inside the box."""
 
 
-def _check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
-    """vertices (V,3) float64 and faces (F,3) int64, validated."""
+def _triangles(vertices, faces) -> np.ndarray:
+    """(F, vertex, axis) float64 corners of the triangles of vertices (V,3), faces (F,3), validated."""
     v = np.asarray(vertices)
     f = np.asarray(faces)
     if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.number):
@@ -141,13 +150,26 @@ def _check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
         raise GridError("cannot build a grid over no triangles")
     if len(f) > _UINT32_MAX:
         raise GridError(f"{len(f)} triangles do not fit the grid's uint32 triangle indices")
-    v = np.asarray(v, dtype=np.float64)
-    f = np.asarray(f, dtype=np.int64)
     if f.min() < 0 or f.max() >= len(v):
         raise GridError(f"face indices must lie in [0, {len(v)}), got range [{f.min()}, {f.max()}]")
-    if not np.all(np.isfinite(v[f.reshape(-1)])):
+    tri = np.asarray(v, dtype=np.float64)[f]
+    if not np.all(np.isfinite(tri)):
         raise GridError("triangle vertices must be finite")
-    return v, f
+    return tri
+
+
+def _boxes(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F,3) min and max corners of the triangles (F,3,3)."""
+    return (np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2]),
+            np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2]))
+
+
+def _padded_box(tmin: np.ndarray, tmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = tmin.min(axis=0), tmax.max(axis=0)
+    pad = _PAD_REL * float((hi - lo).max()) + _PAD_ABS * float(max(np.abs(lo).max(), np.abs(hi).max()))
+    if pad == 0.0:  # every vertex at the origin
+        pad = _PAD_REL
+    return lo - pad, hi + pad
 
 
 def grid_bounds(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
@@ -156,13 +178,7 @@ def grid_bounds(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
     Every axis is padded by the same margin (relative to the longest extent and to the coordinate
     magnitude), so no triangle lies on the box surface and a flat axis gets a positive extent.
     """
-    v, f = _check_mesh(vertices, faces)
-    used = v[f.reshape(-1)]
-    lo, hi = used.min(axis=0), used.max(axis=0)
-    pad = _PAD_REL * float((hi - lo).max()) + _PAD_ABS * float(np.abs(used).max())
-    if pad == 0.0:  # every vertex at the origin
-        pad = _PAD_REL
-    return lo - pad, hi + pad
+    return _padded_box(*_boxes(_triangles(vertices, faces)))
 
 
 # -- the grid ---------------------------------------------------------------------------------------
@@ -207,12 +223,10 @@ class Grid:
 
 # -- build ------------------------------------------------------------------------------------------
 
-_PAIR_CHUNK = 1 << 17
+_PAIR_CHUNK = 1 << 16
 """Candidate (cell, triangle) pairs tested at once; bounds the temporaries of the overlap test."""
-_CELL_CHUNK = 1 << 22
-"""Cells counted at once when writing the CSR offsets."""
 _BYTES_PER_PAIR = 20   # kept pair while assembling: uint64 key twice (list + concatenation), uint32 index
-_BYTES_PER_TRI = 300   # per-triangle arrays: grid coordinates, boxes, ranges
+_BYTES_PER_TRI = 300   # per-triangle arrays: corners, boxes, candidate ranges
 _WORK_BYTES_PER_PAIR = 40 * 8  # live float64/int64 temporaries of one chunk, per pair
 
 
@@ -220,9 +234,9 @@ def _pairs(ids, span, count):
     """Candidate pairs of the triangles ``ids``, in chunks of at most ``_PAIR_CHUNK``.
 
     span (F,3) int64: candidate cells per axis of each triangle; count (F,) their product.
-    Yields ``(sel, reps, d)``: ``sel`` the triangles of the chunk, ``reps`` (len(sel),) how many of
-    their pairs are in it, and ``d`` three (M,) int64 cell offsets from each triangle's first
-    candidate cell; pairs are triangle-major, cells in ascending linear order within a triangle.
+    Yields ``(sel, at, d)``: ``sel`` the triangles of the chunk, ``at`` (M,) each pair's position
+    in ``sel``, and ``d`` three (M,) int64 cell offsets from the triangle's first candidate cell;
+    pairs are triangle-major, cells in ascending linear order within a triangle.
     """
     offsets = np.concatenate(([0], np.cumsum(count[ids])))
     total = int(offsets[-1])
@@ -233,53 +247,57 @@ def _pairs(ids, span, count):
         t1 = int(np.searchsorted(offsets, p1, side="left"))
         reps = np.minimum(offsets[t0 + 1:t1 + 1], p1) - np.maximum(offsets[t0:t1], p0)
         sel = ids[t0:t1]
-        local = np.arange(p0, p1) - np.repeat(offsets[t0:t1], reps)
-        sx, sy = np.repeat(span[sel, 0], reps), np.repeat(span[sel, 1], reps)
+        at = np.repeat(np.arange(t1 - t0), reps)
+        local = np.arange(p0, p1) - offsets[t0:t1][at]
+        sx, sy = span[sel, 0][at], span[sel, 1][at]
         di = local % sx
         local //= sx
-        yield sel, reps, (di, local % sy, local // sy)
+        yield sel, at, (di, local % sy, local // sy)
 
 
-def _add(terms):
-    out = terms[0]
-    for t in terms[1:]:
-        out = out + t
-    return out
-
-
-def _overlap(w, reps, d) -> np.ndarray:
+def _overlap(w, at, d) -> np.ndarray:
     """Separating axis test of triangles against closed unit cells in grid coordinates.
 
     w (T,3,3) triangle vertices in grid coordinates minus the triangle's first candidate cell
-    (an integer, so the subtraction is exact); reps (T,) pairs per triangle; d three (M,) cell
-    offsets. Returns (M,) bool, True where no axis separates. The box normals are not tested here:
-    the candidate ranges already are exactly their verdict. The axes are the 9 cross products of
-    box normals and edges, then the triangle normal; a zero axis (degenerate triangle, an edge
-    parallel to a box normal) projects everything to 0 and never separates.
+    (an integer, so the subtraction is exact); at (M,) each pair's triangle; d three (M,) int64
+    cell offsets. Returns (M,) bool, True where no axis separates. The box normals are not tested
+    here: the candidate ranges already are exactly their verdict. The other axes are the triangle
+    normal (the most selective, so it goes first and the rest see only its survivors), then the 9
+    cross products of box normals and edges. A zero axis (a degenerate triangle, an edge parallel
+    to a box normal) projects everything to 0 and never separates.
     """
-    # vertex minus cell centre, v[k][m]: rounded once from the exact value, as a point lookup is
-    v = [[np.repeat(w[:, k, m], reps) - (d[m] + 0.5) for m in range(3)] for k in range(3)]
+    # vertex minus cell centre, v[k, m]: rounded once from the exact value, as in a point lookup
+    v = np.take(np.ascontiguousarray(w.reshape(-1, 9).T), at, axis=1).reshape(3, 3, -1)
+    v -= np.stack(d) + 0.5
     edges = (w[:, 1] - w[:, 0], w[:, 2] - w[:, 1], w[:, 0] - w[:, 2])
-    axes = []
+
+    def separated(comps, dims, at, v):
+        """(M,) bool: axis with per-triangle components comps (len(dims), T) separates."""
+        radius = 0.5 * np.abs(comps[0])
+        for a in comps[1:]:
+            radius = radius + 0.5 * np.abs(a)
+        a = np.take(comps, at, axis=1)
+        r = np.take(radius, at)
+        proj = a[0] * v[:, dims[0]]
+        for a_m, m in zip(a[1:], dims[1:]):
+            proj += a_m * v[:, m]
+        return (proj.min(axis=0) > r) | (proj.max(axis=0) < -r)
+
+    n = np.cross(edges[0], edges[1])
+    keep = ~separated(np.ascontiguousarray(n.T), (0, 1, 2), at, v)
+    alive = np.flatnonzero(keep)
+    at, v = at[alive], np.take(v, alive, axis=2)
+    ok = np.ones(len(alive), dtype=bool)
     for m in range(3):
         p, q = (m + 1) % 3, (m + 2) % 3
         for e in edges:  # u_m x e has components -e_q on axis p and e_p on axis q
-            axes.append(((-e[:, q], e[:, p]), (p, q)))
-    n = np.cross(edges[0], edges[1])
-    axes.append(((n[:, 0], n[:, 1], n[:, 2]), (0, 1, 2)))
-
-    keep = np.ones(len(d[0]), dtype=bool)
-    for comps, dims in axes:
-        radius = np.repeat(_add([0.5 * np.abs(a) for a in comps]), reps)
-        comps = [np.repeat(a, reps) for a in comps]
-        proj = [_add([a * v[k][m] for a, m in zip(comps, dims)]) for k in range(3)]
-        keep &= np.minimum(np.minimum(proj[0], proj[1]), proj[2]) <= radius
-        keep &= np.maximum(np.maximum(proj[0], proj[1]), proj[2]) >= -radius
+            ok &= ~separated(np.stack([-e[:, q], e[:, p]]), (p, q), at, v)
+    keep[alive] = ok
     return keep
 
 
 def _memory_needed(cells: int, candidates: int, num_triangles: int) -> int:
-    return (4 * (cells + 1) + 8 * min(cells, _CELL_CHUNK) + _BYTES_PER_PAIR * candidates
+    return (4 * (cells + 1) + _BYTES_PER_PAIR * candidates
             + _WORK_BYTES_PER_PAIR * min(candidates, _PAIR_CHUNK) + _BYTES_PER_TRI * num_triangles)
 
 
@@ -293,17 +311,15 @@ def _over_budget(res, cells, candidates, needed, max_bytes) -> GridError:
 
 def _offsets(cell_of: np.ndarray, cells: int) -> tuple[np.ndarray, int, int]:
     """CSR offsets (cells+1,) uint32 of sorted cell ids (R,), plus non-empty cells and max count."""
-    start = np.empty(cells + 1, dtype=np.uint32)
-    start[0] = 0
-    nonempty = most = 0
-    for c0 in range(0, cells, _CELL_CHUNK):  # chunked: a cell-sized int64 count array may be huge
-        c1 = min(c0 + _CELL_CHUNK, cells)
-        a, b = np.searchsorted(cell_of, [c0, c1])
-        counts = np.bincount(cell_of[a:b] - np.uint32(c0), minlength=c1 - c0)
-        start[c0 + 1:c1 + 1] = np.cumsum(counts) + a
-        nonempty += int(np.count_nonzero(counts))
-        most = max(most, int(counts.max()))
-    return start, nonempty, most
+    refs = len(cell_of)
+    if refs == 0:
+        return np.zeros(cells + 1, np.uint32), 0, 0
+    run = np.flatnonzero(cell_of[1:] != cell_of[:-1]) + 1       # where each non-empty cell starts
+    counts = np.diff(np.concatenate(([0], run, [refs])))
+    start = np.zeros(cells + 1, dtype=np.uint32)
+    start[cell_of[np.concatenate(([0], run))].astype(np.int64) + 1] = counts
+    np.cumsum(start, out=start)     # in place: no cell-sized temporary
+    return start, len(counts), int(counts.max())
 
 
 def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) -> Grid:
@@ -321,25 +337,27 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
     box lies in one cell skip the test.
     """
     t_start = time.perf_counter()
-    v, f = _check_mesh(vertices, faces)
+    tri = _triangles(vertices, faces)
+    tmin, tmax = _boxes(tri)
     if bounds is None:
-        lo, hi = grid_bounds(v, f)
+        lo, hi = _padded_box(tmin, tmax)
     else:
         lo = np.asarray(bounds[0], dtype=np.float64).reshape(-1)
         hi = np.asarray(bounds[1], dtype=np.float64).reshape(-1)
         _extent(lo, hi)
-    res = np.array(resolve_resolution(spec, lo, hi, len(f)), dtype=np.int64)
+    res = np.array(resolve_resolution(spec, lo, hi, len(tri)), dtype=np.int64)
     cells = int(np.prod(res))
     if cells > _UINT32_MAX - 1:
         raise GridError(f"grid {'x'.join(map(str, res))} has {cells:,} cells, more than uint32 cell "
                         "indices allow; choose a coarser grid")
-    needed = _memory_needed(cells, 0, len(f))
+    needed = _memory_needed(cells, 0, len(tri))
     if needed > max_bytes:
         raise _over_budget(res, cells, 0, needed, max_bytes)
 
     size = (hi - lo) / res
-    g = (v[f] - lo) / size                 # (F, vertex, axis) grid coordinates, as a point lookup does
-    g_lo, g_hi = g.min(axis=1), g.max(axis=1)
+    # grid coordinates, as a point lookup computes them; monotone, so the box maps to the box
+    g_lo, g_hi = (tmin - lo) / size, (tmax - lo) / size
+    del tmin, tmax
     # closed cells: [ceil(g_lo) - 1, floor(g_hi)] are exactly the cells whose slab meets the box
     first, last = np.ceil(g_lo) - 1, np.floor(g_hi)
     inside = (last >= 0) & (first <= res - 1)
@@ -349,7 +367,7 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
     del g_lo, g_hi, last, inside
     count = span.prod(axis=1)
     candidates = int(count.sum())
-    needed = _memory_needed(cells, candidates, len(f))
+    needed = _memory_needed(cells, candidates, len(tri))
     if needed > max_bytes:
         raise _over_budget(res, cells, candidates, needed, max_bytes)
     if candidates > _UINT32_MAX:
@@ -360,16 +378,16 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
     nx, ny = int(res[0]), int(res[1])
     keys = []
     for ids, needs_test in ((np.flatnonzero(single), False), (np.flatnonzero(~single), True)):
-        for sel, reps, d in _pairs(ids, span, count):
+        for sel, at, d in _pairs(ids, span, count):
             base = first[sel]
-            tri_of = np.repeat(sel.astype(np.uint64), reps)
-            cell = (np.repeat(base[:, 0] + nx * (base[:, 1] + ny * base[:, 2]), reps)
+            tri_of = sel.astype(np.uint64)[at]
+            cell = ((base[:, 0] + nx * (base[:, 1] + ny * base[:, 2]))[at]
                     + d[0] + nx * (d[1] + ny * d[2])).astype(np.uint64)
             if needs_test:
-                ok = _overlap(g[sel] - base[:, None, :], reps, d)
+                ok = _overlap((tri[sel] - lo) / size - base[:, None, :], at, d)
                 tri_of, cell = tri_of[ok], cell[ok]
             keys.append((cell << np.uint64(32)) | tri_of)
-    del g, first, span, count
+    del tri, first, span, count
 
     # sorting (cell << 32 | triangle) orders by cell, then by triangle within a cell
     key = np.concatenate(keys) if keys else np.zeros(0, np.uint64)
