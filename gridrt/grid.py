@@ -100,7 +100,8 @@ def resolve_resolution(spec, lo, hi, num_triangles) -> tuple[int, int, int]:
         cap = max(AUTO_MAX_CELLS_PER_TRIANGLE * n_tri, 1)
         if np.prod(res.astype(np.float64)) > cap:
             # Flat or elongated scenes: the rule would spend most cells on empty space.
-            res = _round_cells(res * (cap / np.prod(res.astype(np.float64))) ** (1.0 / 3.0))
+            scale = (cap / np.prod(res.astype(np.float64))) ** (1.0 / 3.0)
+            res = np.maximum(1, np.floor(res * scale)).astype(np.int64)
         return tuple(int(r) for r in res)
 
     if isinstance(spec, dict):
