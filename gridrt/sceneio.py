@@ -28,6 +28,8 @@ except ModuleNotFoundError:  # Python 3.10
 
 __all__ = ["ObjMesh", "read_obj", "read_mtl", "load_scene", "smooth_normals"]
 
+_OLD_CHAR = not hasattr(np, "strings")  # numpy 1.x: np.char.partition returns one (N, 3) array
+
 
 # --------------------------------------------------------------------------------------------
 # shared helpers
@@ -77,6 +79,14 @@ def _float(tok: str, path: str, line: int) -> float:
         raise SceneError(f"malformed number {tok!r}", path, line) from None
 
 
+def _is_number(tok: str) -> bool:
+    try:
+        float(tok)
+    except ValueError:
+        return False
+    return True
+
+
 def _normalize(n: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
     """Rows of n (N,3) scaled to unit length, float64. Zero rows take the fallback row, else +z."""
     n = np.asarray(n, np.float64)
@@ -99,7 +109,8 @@ def _degenerate(v: np.ndarray, f: np.ndarray) -> int:
     if len(f) == 0:
         return 0
     v = np.asarray(v, np.float32)
-    area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge triangles overflow; they are not degenerate
+        area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
     return int(np.count_nonzero(area2 == 0))
 
 
@@ -162,19 +173,20 @@ def _obj_floats(lines: list[str], rows: list[int], key: str, counts: tuple[int, 
     if n == 0:
         return np.zeros((0, 3), np.float64)
     joined = " ".join([lines[i] for i in rows])
-    if "#" not in joined:
-        toks = joined.split()
-        for count in counts:
-            width = count + 1
-            # The keyword starts every line and a valid number never equals it, so n keywords at
-            # every width-th token mean every line has the same count.
-            if len(toks) == n * width and toks[::width].count(key) == n:
-                del toks[::width]
-                try:
-                    vals = np.fromiter(map(float, toks), np.float64, len(toks))
-                except ValueError:
-                    break  # the per-line path says where
-                return vals.reshape(n, count)[:, :3]
+    if "#" in joined:
+        joined = " ".join([_strip_comment(lines[i]) for i in rows])
+    toks = joined.split()
+    for count in counts:
+        width = count + 1
+        # The keyword starts every line and a valid number never equals it, so n keywords at
+        # every width-th token mean every line has the same count.
+        if len(toks) == n * width and toks[::width].count(key) == n:
+            del toks[::width]
+            try:
+                vals = np.fromiter(map(float, toks), np.float64, len(toks))
+            except ValueError:
+                break  # the per-line path says where
+            return vals.reshape(n, count)[:, :3]
     out = np.empty((n, 3), np.float64)
     for j, i in enumerate(rows):
         toks = _strip_comment(lines[i]).split()[1:]
@@ -193,17 +205,20 @@ def _check_finite(arr: np.ndarray, rows: list[int], what: str, path: str):
         raise SceneError(f"{what} {arr[j].tolist()} is not finite in float32", path, rows[j] + 1)
 
 
-def _ints(toks: list[str], what: str, corner_line: np.ndarray, path: str) -> np.ndarray:
-    """The tokens as int64 (C,); corner_line (C,) gives the 0-based line of each, for errors."""
+def _ints(toks: np.ndarray, what: str, corner_line: np.ndarray, path: str,
+          shown: np.ndarray | None = None) -> np.ndarray:
+    """The string tokens (C,) as int64; corner_line (C,): the 0-based line of each; shown: the
+    text to quote in errors (default: the tokens)."""
     try:
-        return np.fromiter(map(int, toks), np.int64, len(toks))
+        return np.asarray(toks).astype(np.int64)
     except (ValueError, OverflowError):
         pass
-    for j, t in enumerate(toks):
+    shown = toks if shown is None else shown
+    for j, t in enumerate(np.asarray(toks).tolist()):
         try:
             x = int(t)
         except ValueError:
-            raise SceneError(f"malformed {what} {t!r}", path, int(corner_line[j]) + 1) from None
+            raise SceneError(f"malformed {what} {str(shown[j])!r}", path, int(corner_line[j]) + 1) from None
         if not -2**63 <= x < 2**63:
             raise SceneError(f"{what} {t} is out of range", path, int(corner_line[j]) + 1)
     raise AssertionError("unreachable")
@@ -235,7 +250,10 @@ def _obj_faces(lines: list[str], frows: list[int], path: str):
     with 0 for none, or None when no face names a normal."""
     nl = len(frows)
     joined = " ".join([lines[i] for i in frows])
-    if "#" not in joined and "/" not in joined:
+    if "#" in joined:
+        joined = " ".join([_strip_comment(lines[i]) for i in frows])
+    elif "/" not in joined:
+        # the common shape: triangles, vertex indices only
         toks = joined.split()
         if len(toks) == 4 * nl and toks[::4].count("f") == nl:
             del toks[::4]
@@ -243,23 +261,29 @@ def _obj_faces(lines: list[str], frows: list[int], path: str):
                 return np.full(nl, 3, np.int64), np.fromiter(map(int, toks), np.int64, len(toks)), None
             except (ValueError, OverflowError):
                 pass  # the general path says where
-    rows = [_strip_comment(lines[i]).split()[1:] for i in frows]
-    ncorner = np.fromiter(map(len, rows), np.int64, nl)
+    toks = np.array(joined.split(), dtype=str)
+    is_f = toks == "f"
+    starts = np.flatnonzero(is_f)
+    if len(starts) != nl:  # a corner written as "f"
+        j = next(j for j, i in enumerate(frows) if "f" in lines[i].split()[1:])
+        raise SceneError("malformed face index 'f'", path, frows[j] + 1)
+    ncorner = np.diff(np.append(starts, len(toks))) - 1
     if nl and ncorner.min() < 3:
         j = int(np.argmax(ncorner < 3))
         raise SceneError(f"a face needs at least 3 vertices, got {ncorner[j]}", path, frows[j] + 1)
-    corners = [c for r in rows for c in r]
+    corners = toks[~is_f]
     corner_line = np.repeat(np.asarray(frows, np.int64), ncorner)
     if "/" not in joined:
         return ncorner, _ints(corners, "face index", corner_line, path), None
-    parts = [c.split("/") for c in corners]
-    if max(map(len, parts)) > 3:
-        j = next(j for j, p in enumerate(parts) if len(p) > 3)
+    slashes = np.char.count(corners, "/")
+    if slashes.max() > 2:
+        j = int(np.argmax(slashes > 2))
         raise SceneError(f"malformed face corner {corners[j]!r}: expected v, v/vt, v//vn or v/vt/vn",
                          path, int(corner_line[j]) + 1)
-    vraw = _ints([p[0] for p in parts], "face index", corner_line, path)
-    ntok = [p[2] if len(p) > 2 else "" for p in parts]
-    has_n = np.fromiter((t != "" for t in ntok), bool, len(ntok))
+    vtok, _, rest = np.char.partition(corners, "/").T if _OLD_CHAR else np.strings.partition(corners, "/")
+    _, _, ntok = np.char.partition(rest, "/").T if _OLD_CHAR else np.strings.partition(rest, "/")
+    vraw = _ints(vtok, "face index", corner_line, path, corners)
+    has_n = ntok != ""
     if not has_n.any():
         return ncorner, vraw, None
     start = np.concatenate([[0], np.cumsum(ncorner)[:-1]])
@@ -268,7 +292,7 @@ def _obj_faces(lines: list[str], frows: list[int], path: str):
     if np.any(mixed):
         raise SceneError("a face gives normals at some corners but not at others", path,
                          frows[int(np.argmax(mixed))] + 1)
-    nraw = _ints([t or "0" for t in ntok], "normal index", corner_line, path)
+    nraw = _ints(np.where(has_n, ntok, "0"), "normal index", corner_line, path, corners)
     return ncorner, vraw, nraw
 
 
@@ -463,7 +487,7 @@ def _parse_mtl(path: str) -> dict[str, tuple[Material, int]]:
             continue
         if key not in _MTL_USED:
             continue  # maps, emission, PBR extensions: not part of the Whitted model
-        if key == "refl" and (len(args) != 1 or args[0].startswith("-")):
+        if key == "refl" and not (len(args) == 1 and _is_number(args[0])):
             continue  # the spec's reflection-map statement, not the one-number extension
         if cur is None:
             raise SceneError(f"'{toks[0]}' before any newmtl", path, i)
@@ -658,22 +682,22 @@ def _setting(key: str, value):
             d = value.get("density")
             if set(value) != {"density"} or isinstance(d, bool) or not isinstance(d, (int, float)):
                 raise ValueError(f"a grid table takes one key, density = number; got {value!r}")
-            if not (math.isfinite(d) and d > 0):
+            if not 0 < d <= _F32_MAX:  # NaN and integers too large for a float fail too
                 raise ValueError(f"grid density must be a positive number, got {d!r}")
             return {"density": float(d)}
         if isinstance(value, (list, tuple)):
-            if len(value) != 3 or not all(isinstance(n, int) and not isinstance(n, bool) for n in value):
+            if len(value) != 3 or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in value):
                 raise ValueError(f"grid resolution must be [nx, ny, nz] integers, got {value!r}")
             if min(value) < 1:
                 raise ValueError(f"grid resolution must be positive, got {list(value)}")
-            return tuple(value)
-        if isinstance(value, int) and not isinstance(value, bool):
+            return tuple(int(n) for n in value)
+        if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
             if value < 1:
                 raise ValueError(f"grid size must be positive, got {value}")
-            return value
+            return int(value)
         raise ValueError(f"grid must be \"auto\", an integer, [nx, ny, nz] or {{ density = x }}, got {value!r}")
     if key == "ray_tree":
-        if value not in ("list", "tree"):
+        if not isinstance(value, str) or value not in ("list", "tree"):
             raise ValueError(f"ray_tree must be \"list\" or \"tree\", got {value!r}")
         return value
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

@@ -23,7 +23,13 @@ SAME_CROSSING = 1e-6
 
 @dataclass
 class GridConstants:
-    """Grid geometry as kernel values: Python floats become literals, opaque arrays parameters."""
+    """Grid geometry as kernel values: Python floats become literals, opaque arrays parameters.
+
+    The box corner and cell size are double precision whatever the compute precision: the DDA
+    set-up subtracts the corner from ray origins in double (see ``Traverser._setup``), and a corner
+    rounded to single precision would shift the whole grid against the build's by up to half an
+    ulp of the coordinates (a tenth of a cell for a small mesh at 1e5).
+    """
     lo: object
     cell: object
     inv_cell: object
@@ -39,7 +45,8 @@ class GridConstants:
     def opaque(grid: Grid, types) -> dict:
         """Device copies of the constants (RT(GPU)): pass them into the kernel as parameters."""
         v = GridConstants.values(grid)
-        out = {k: dr.opaque(types.Vec3, v[k]) for k in ("lo", "cell", "inv_cell")}
+        V64 = dr.float64_array_t(types.Vec3)
+        out = {k: dr.opaque(V64, v[k]) for k in ("lo", "cell", "inv_cell")}
         out["res"] = tuple(dr.opaque(types.m.Int32, r) for r in v["res"])
         return out
 
@@ -48,7 +55,7 @@ class GridConstants:
         """Literal constants, or the given ``opaque()`` arrays."""
         if opaque is not None:
             return GridConstants(opaque["lo"], opaque["cell"], opaque["inv_cell"], tuple(opaque["res"]))
-        v, V = GridConstants.values(grid), types.Vec3
+        v, V = GridConstants.values(grid), dr.float64_array_t(types.Vec3)
         return GridConstants(V(*v["lo"]), V(*v["cell"]), V(*v["inv_cell"]), tuple(v["res"]))
 
 
@@ -65,38 +72,58 @@ class Traverser:
 
     # -- DDA set-up and stepping ---------------------------------------------------------------
     def _setup(self, o, d, tmin, tmax, active):
+        """Entry into the grid: (ok, t0, t1, cell, tnext, tdelta, step, tbase).
+
+        Done in double precision, relative to the grid's corner: in single precision a ray far
+        from the origin (or starting far from the grid) would place its cell walls off by a good
+        fraction of a cell, and the DDA would skip the cells the build put its triangles in.
+        ``tnext`` is relative to ``tbase`` (the entry t) for the same reason: stepping then works
+        on distances of the order of the grid, not of the ray's origin.
+        """
         t, gc = self.t, self.gc
-        F, V, m = t.Float, t.Vec3, t.m
+        F, m = t.Float, t.m
+        F64 = dr.float64_array_t(F)
         inf = dr.inf
-        inv = dr.rcp(d)
-        hi = gc.lo + gc.cell * V(*[F(r) for r in gc.res])
+        lo = [F64(gc.lo[a]) for a in range(3)]
+        cell_size = [F64(gc.cell[a]) for a in range(3)]
+        o64 = [F64(o[a]) for a in range(3)]
+        d64 = [F64(d[a]) for a in range(3)]
+        orel = [o64[a] - lo[a] for a in range(3)]
+        inv = [dr.rcp(d64[a]) for a in range(3)]
         near, far = [], []
         for a in range(3):
-            ta = (gc.lo[a] - o[a]) * inv[a]
-            tb = (hi[a] - o[a]) * inv[a]
-            inside = (o[a] >= gc.lo[a]) & (o[a] <= hi[a])
-            zero = d[a] == 0
+            ext = cell_size[a] * gc.res[a]
+            ta = -orel[a] * inv[a]
+            tb = (ext - orel[a]) * inv[a]
+            inside = (orel[a] >= 0) & (orel[a] <= ext)
+            zero = d64[a] == 0
             near.append(dr.select(zero, dr.select(inside, -inf, inf), dr.minimum(ta, tb)))
             far.append(dr.select(zero, dr.select(inside, inf, -inf), dr.maximum(ta, tb)))
-        t0 = dr.maximum(dr.maximum(F(tmin), near[0]), dr.maximum(near[1], near[2]))
-        t1 = dr.minimum(dr.minimum(F(tmax), far[0]), dr.minimum(far[1], far[2]))
+        t0 = dr.maximum(dr.maximum(F64(tmin), near[0]), dr.maximum(near[1], near[2]))
+        t1 = dr.minimum(dr.minimum(F64(tmax), far[0]), dr.minimum(far[1], far[2]))
         finite = dr.all(dr.isfinite(o)) & dr.all(dr.isfinite(d)) & dr.any(d != 0)
         ok = m.Bool(active) & finite & (t0 <= t1)
-        p = o + t0 * d
         cell, tnext, tdelta, step = [], [], [], []
         for a in range(3):
             n = gc.res[a]
-            c = m.Int32(dr.floor((p[a] - gc.lo[a]) * gc.inv_cell[a]))
+            p = orel[a] + t0 * d64[a]
+            c = m.Int32(dr.floor(p * F64(gc.inv_cell[a])))
             c = dr.clip(c, 0, n - 1)
-            pos = d[a] > 0
-            neg = d[a] < 0
-            edge = gc.lo[a] + F(dr.select(pos, c + 1, c)) * gc.cell[a]
-            tn = dr.select(pos | neg, (edge - o[a]) * inv[a], inf)
+            pos = d64[a] > 0
+            neg = d64[a] < 0
+            edge = F64(dr.select(pos, c + 1, c)) * cell_size[a]
+            tn = dr.select(pos | neg, (edge - orel[a]) * inv[a] - t0, inf)
             cell.append(c)
-            tnext.append(tn)
-            tdelta.append(dr.select(pos | neg, gc.cell[a] * dr.abs(inv[a]), inf))
+            tnext.append(F(tn))
+            tdelta.append(F(dr.select(pos | neg, cell_size[a] * dr.abs(inv[a]), inf)))
             step.append(dr.select(pos, 1, dr.select(neg, -1, 0)))
-        return ok, t0, t1, m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step)
+        V = t.Vec3
+        return (ok, F(t0), F(t1), m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step), F(t0))
+
+    @staticmethod
+    def _exit(tbase, tnext):
+        """Absolute t at which the ray leaves the current cell."""
+        return tbase + dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
 
     def _cell_index(self, c):
         nx, ny = self.gc.res[0], self.gc.res[1]
@@ -123,7 +150,7 @@ class Traverser:
         t, m = self.t, self.t.m
         F = t.Float
         ray = isect.prepare(self.name, o, d)
-        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         best_t = F(dr.inf)
         best_tri = m.UInt32(INVALID)
         best_u = F(0)
@@ -141,7 +168,7 @@ class Traverser:
                 best_u = dr.select(hit, u, best_u)
                 best_v = dr.select(hit, v, best_v)
                 k += 1
-            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            t_exit = self._exit(tbase, tnext)
             cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
             search &= (best_t > t_exit) & (t_exit <= t1) & inside
         found = best_tri != INVALID
@@ -152,7 +179,7 @@ class Traverser:
         """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool."""
         m = self.t.m
         ray = isect.prepare(self.name, o, d)
-        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         blocked = m.Bool(False)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
@@ -164,7 +191,7 @@ class Traverser:
                 blocked |= search & hit
                 search &= ~hit
                 k += 1
-            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            t_exit = self._exit(tbase, tnext)
             cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
             search &= (t_exit <= t1) & inside
         return blocked
@@ -175,13 +202,13 @@ class Traverser:
         t, m = self.t, self.t.m
         F = t.Float
         ray = isect.prepare(self.name, o, d)
-        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         trans = F(1.0)
         last_t = F(-dr.inf)
         t_enter = F(t0)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
-            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            t_exit = self._exit(tbase, tnext)
             k = m.UInt32(start)
             while search & (k < end):
                 tri = self.s.ref(k, search)
@@ -212,12 +239,12 @@ class Traverser:
         t, m = self.t, self.t.m
         F = t.Float
         ray = isect.prepare(self.name, o, d)
-        search, t0, t1, cell, tnext, tdelta, step = self._setup(o, d, tmin, tmax, active)
+        search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         idx = dr.arange(m.UInt32, dr.width(search))
         t_enter = F(t0)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
-            t_exit = dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
+            t_exit = self._exit(tbase, tnext)
             k = m.UInt32(start)
             while search & (k < end):
                 tri = self.s.ref(k, search)

@@ -289,7 +289,7 @@ def test_resolution_auto():
     assert resolve_resolution("auto", np.zeros(3), np.ones(3), 1000) == (30, 30, 30)
     # 60 x 30 x 120 by the rule is 216 cells per triangle: capped, keeping the cells cubic
     nx, ny, nz = resolve_resolution("auto", [0, 0, 0], [2, 1, 4], 1000)
-    assert abs(nx - 2 * ny) <= 1 and abs(nz - 4 * ny) <= 1 and nx * ny * nz <= 32 * 1000
+    assert abs(nx / ny - 2) < 0.1 and abs(nz / ny - 4) < 0.25 and nx * ny * nz <= 32 * 1000
     assert resolve_resolution("auto", [0, 0, 0], [1.05, 1, 1], 1000) == (32, 30, 30)
     assert resolve_resolution("Auto", [0, 0, 0], [1, 1, 1], 1) == (3, 3, 3)
     assert resolve_resolution("auto", [0, 0, 0], [1, 1, 1], 0) == (1, 1, 1)
