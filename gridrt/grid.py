@@ -113,7 +113,10 @@ def resolve_resolution(spec, lo, hi, num_triangles) -> tuple[int, int, int]:
             raise GridError(f"grid density must be a finite number > 0 (cells per triangle), got {lam!r}")
         ext = _extent(lo, hi)
         per_length = (float(lam) * n_tri / float(np.prod(ext))) ** (1.0 / 3.0)
-        return tuple(int(r) for r in _round_cells(ext * per_length))
+        cells = ext * per_length
+        if not np.all(np.isfinite(cells)) or cells.max() > 2**31:
+            raise GridError(f"grid density {lam!r} asks for {cells.tolist()} cells per axis: far too many")
+        return tuple(int(r) for r in _round_cells(cells))
 
     if isinstance(spec, (bool, np.bool_)):
         raise GridError(f"grid size must be a positive integer, got {spec!r}")

@@ -31,12 +31,17 @@ class SceneError(ValueError):
 
 
 def _vec3(value, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise SceneError(f"{what} must be 3 numbers, got {value!r}") from None
     if arr.size == 1:
         arr = np.repeat(arr, 3)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise SceneError(f"{what} must be 3 finite numbers, got {value!r}")
-    return arr.astype(np.float32)
+    with np.errstate(over="ignore"):
+        out = arr.astype(np.float32)
+    if arr.shape != (3,) or not np.all(np.isfinite(out)):
+        raise SceneError(f"{what} must be 3 finite single-precision numbers, got {value!r}")
+    return out
 
 
 @dataclass
