@@ -1,0 +1,488 @@
+"""`python -m harness ablate`: sweeps of one knob at a time, and the speed-accuracy trade they span.
+
+    python -m harness ablate [--scene Pri_V Dragon Bunny] [--grid 23 46 92 auto] [--variant gpu fp16 ...]
+                             [--max-depth 0 1 5] [--spp 1 2 4] [--mode axes|grid] [--scale 4]
+                             [--backend llvm|cuda] [--force] [--results DIR]
+
+    >>> rows = sweep("Pri_V", grids=[1, 2, 4], variants=["gpu-ii", "fp16", "fp64"], max_depths=[1, 5], spps=[1, 2])
+    >>> [(r["variant"], r["fps"], r["ssim_ref"]) for r in rows if r["pareto"]]
+
+The knobs: grid size, memory variant (gpu: gathers and opaque constants; gpu-ml: textures and
+literals), intersector (gpu-ml: classic; gpu-ii: Möller-Trumbore; watertight), precision (fp16
+storage, fp32, fp64: the variants of those names), max_depth and spp. ``mode='axes'`` varies one
+knob at a time around the baseline (gpu-ii, the scene's grid and max_depth, spp 1);
+``mode='grid'`` measures every combination.
+
+Every configuration records (as a ``harness.measure`` record, kind 'ablate', so a sweep resumes):
+
+* speed: fps (1 / median wall time per frame) and the wall and kernel times;
+* ssim_ref, psnr_ref: against the most accurate configuration of the sweep, the *reference*:
+  fp64, the sweep's highest spp and deepest max_depth, at the scene's grid;
+* ssim_mitsuba, psnr_mitsuba: against Mitsuba's whitted render at the configuration's own spp and
+  max_depth (so this isolates gridrt's error from the truncation of the ray tree and sampling);
+* hit_disagree, tri_disagree: on the primary rays through the pixel centres, the fraction of rays
+  whose hit/miss differs from Embree's (robust mode), and among rays both hit, the fraction on a
+  different triangle (the variant's storage, intersector and precision at the configuration's grid);
+* acne: the fraction of lit-facing primary hits (pixels whose surface faces some light) whose
+  shadow ray towards a light it faces, spawned as the renderer spawns it (from the barycentric
+  hit point, EPS (1 + max|p|) along the geometric normal, ``gridrt.whitted``), first hits *the
+  very triangle it left*: a flat triangle cannot shadow itself, so every such hit is acne;
+* acne_no_offset: the same with the shadow ray starting on the surface (no offset), which shows
+  how much acne the offset removes at each precision and intersector;
+* shadow_mismatch: among pixels whose primary ray hits the same triangle as the fp64 reference's,
+  the fraction where some light's lit-ness (facing and unoccluded, offset as the renderer) differs
+  from the reference's.
+
+Outputs under results/ablation/: ``<scene>.<platform>.<backend>.{md,csv}``, the fps-SSIM plot
+``<scene>.<platform>.<backend>.png`` with the Pareto front (max fps, max SSIM) marked, and
+``summary.<platform>.<backend>.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import sys
+import time
+
+import numpy as np
+
+from .measure import (REPO, Job, Protocol, RunStore, frames_config, grid_label, load_scene, mitsuba_image,
+                      platform_name, platform_slug, render_frames, run_jobs, scaled_size, scene_settings)
+
+DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
+VARIANTS = ("gpu", "gpu-ml", "gpu-ii", "watertight", "fp16", "fp64")
+"""The ablated variants (cpu-ii is gpu-ii pinned to the LLVM backend: the same kernel on a CPU)."""
+BASE_VARIANT = "gpu-ii"
+REFERENCE_VARIANT = "fp64"
+DEPTHS = (0, 1, 2, 5)
+SPPS = (1, 2, 4)
+
+
+# ---------------------------------------------------------------------------------------------
+# the Pareto front
+# ---------------------------------------------------------------------------------------------
+def pareto_front(points) -> list[int]:
+    """Indices of the points no other point dominates, both coordinates maximised, by ascending x.
+
+    points: sequence of (x, y). Point i is dominated when some j has x_j >= x_i and y_j >= y_i with
+    one of them strict. Duplicated points are all kept. NaN points are never on the front.
+
+    >>> pareto_front([(1, 0.9), (2, 0.8), (1.5, 0.7), (3, 0.5), (0.5, 0.95)])
+    [4, 0, 1, 3]
+    """
+    pts = [(float(x), float(y)) for x, y in points]
+    keep = []
+    for i, (xi, yi) in enumerate(pts):
+        if np.isnan(xi) or np.isnan(yi):
+            continue
+        if not any((xj >= xi and yj >= yi and (xj > xi or yj > yi)) for j, (xj, yj) in enumerate(pts)
+                   if j != i and not (np.isnan(xj) or np.isnan(yj))):
+            keep.append(i)
+    return sorted(keep, key=lambda i: (pts[i][0], -pts[i][1]))
+
+
+# ---------------------------------------------------------------------------------------------
+# configurations
+# ---------------------------------------------------------------------------------------------
+def default_grids(scene: str) -> list:
+    """A quarter, half, once and twice the scene's grid size, and 'auto'."""
+    g = scene_settings(scene)["grid"]
+    if not isinstance(g, int):
+        return [g, "auto"] if g != "auto" else ["auto"]
+    return sorted({max(1, round(g * f)) for f in (0.25, 0.5, 1.0, 2.0)}) + ["auto"]
+
+
+def configurations(scene: str, grids, variants, max_depths, spps, backend: str, width: int, height: int,
+                   mode: str = "axes") -> tuple[list[dict], dict]:
+    """(the sweep's configurations with an 'axis' label each, the reference configuration).
+
+    The reference is the fp64 render at the deepest max_depth and highest spp, scene grid; it is
+    part of the sweep too.
+    """
+    s = scene_settings(scene)
+    base = {"grid": s["grid"], "variant": BASE_VARIANT, "max_depth": s["max_depth"], "spp": 1}
+    ref_depth = max(list(max_depths) + [base["max_depth"]])
+    ref_spp = max(list(spps) + [base["spp"]])
+
+    def cfg(grid, variant, depth, spp):
+        c = frames_config(scene, variant, backend, grid=grid, width=width, height=height, spp=spp, max_depth=depth,
+                          kind="ablate")
+        c.update(ref_spp=ref_spp, ref_depth=ref_depth)
+        return c
+
+    out, seen = [], set()
+
+    def add(c, axis):
+        key = (grid_label(c["grid"]), c["variant"], c["max_depth"], c["spp"])
+        if key not in seen:
+            seen.add(key)
+            out.append((c, axis))
+
+    if mode == "grid":
+        for g, v, d, n in itertools.product(grids, variants, max_depths, spps):
+            add(cfg(g, v, d, n), "grid")
+    elif mode == "axes":
+        add(cfg(base["grid"], base["variant"], base["max_depth"], base["spp"]), "base")
+        for g in grids:
+            add(cfg(g, base["variant"], base["max_depth"], base["spp"]), "grid")
+        for v in variants:
+            add(cfg(base["grid"], v, base["max_depth"], base["spp"]), "variant")
+        for d in max_depths:
+            add(cfg(base["grid"], base["variant"], d, base["spp"]), "max_depth")
+        for n in spps:
+            add(cfg(base["grid"], base["variant"], base["max_depth"], n), "spp")
+    else:
+        raise ValueError(f"mode must be 'axes' or 'grid', got {mode!r}")
+    ref = cfg(base["grid"], REFERENCE_VARIANT, ref_depth, ref_spp)
+    add(ref, "reference")
+    configs = []
+    for c, axis in out:
+        configs.append(dict(c, axis=axis))
+    return configs, ref
+
+
+def _measured(c: dict) -> dict:
+    """A configuration without its label (the label does not change what is measured)."""
+    return {k: v for k, v in c.items() if k != "axis"}
+
+
+# ---------------------------------------------------------------------------------------------
+# accuracy
+# ---------------------------------------------------------------------------------------------
+_CACHE: dict = {}
+
+
+def _cached(key, make):
+    if key not in _CACHE:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        _CACHE[key] = make()
+    return _CACHE[key]
+
+
+def reference_image(ref: dict) -> np.ndarray:
+    """The reference configuration's image (one frame, untimed), cached per process."""
+    def make():
+        from gridrt import Renderer
+        scene, _ = load_scene(ref)
+        return Renderer(scene, ref["variant"], backend=ref["backend"], grid=ref["grid"], spp=ref["spp"]).render()
+    return _cached(("image", tuple(sorted((k, str(v)) for k, v in ref.items()))), make)
+
+
+def _primary(config: dict):
+    scene, _ = load_scene({**config, "spp": 1})
+    from .rays import primary_rays
+    o, d = primary_rays(scene.camera)
+    return scene, o, d
+
+
+def _embree_hits(config: dict):
+    def make():
+        from .embree_ref import EmbreeReference
+        scene, o, d = _primary(config)
+        return EmbreeReference(scene).intersect(o, d)
+    return _cached(("embree", config["scene"], config["width"], config["height"]), make)
+
+
+def shadow_tests(scene, query, hits, directions, precision: str) -> dict:
+    """Shadow rays from the primary hits towards every light, spawned as the renderer spawns them.
+
+    scene: the Scene; query: the ``HitQuery`` of the variant; hits: its closest hits of the primary
+    rays (R,); directions (R, 3) the primary directions; precision: the variant's.
+    Returns (R, L) bool arrays facing (surface faces the light), lit (facing and the offset shadow
+    ray unoccluded), acne (offset shadow ray first hits the triangle it left), acne_raw (the same
+    without the offset), and hit (R,) bool.
+    """
+    from gridrt.whitted import EPS
+    R, L = len(hits.hit), len(scene.lights)
+    dt = np.float64 if precision == "fp64" else np.float32
+    store = np.float16 if precision == "fp16" else dt  # fp16 stores vertices and normals in half
+    out = {k: np.zeros((R, L), bool) for k in ("facing", "lit", "acne", "acne_raw")}
+    out["hit"] = hits.hit.copy()
+    idx = np.nonzero(hits.hit)[0]
+    if len(idx) == 0 or L == 0:
+        return out
+    V = scene.vertices.astype(store).astype(dt)
+    tri = hits.tri[idx].astype(np.int64)
+    f = scene.faces[tri]
+    v0, v1, v2 = V[f[:, 0]], V[f[:, 1]], V[f[:, 2]]
+    u, w = hits.u[idx].astype(dt)[:, None], hits.v[idx].astype(dt)[:, None]
+    p = v0 * (1 - u - w) + v1 * u + v2 * w
+    ng = np.cross(v1 - v0, v2 - v0)
+    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), np.finfo(dt).tiny)
+    flip = np.where(np.einsum("ij,ij->i", ng, directions[idx].astype(dt)) < 0, 1.0, -1.0).astype(dt)[:, None]
+    ng = ng * flip
+    n = ng
+    if scene.normals is not None:
+        N = scene.normals.astype(store).astype(dt)
+        ni = N[f[:, 0]] * (1 - u - w) + N[f[:, 1]] * u + N[f[:, 2]] * w
+        length = np.linalg.norm(ni, axis=1, keepdims=True)
+        n = np.where(length > 0, ni / np.where(length > 0, length, 1), ng / flip) * flip
+    eps = (EPS * (1.0 + np.max(np.abs(p), axis=1))).astype(dt)[:, None]
+    for li, light in enumerate(scene.lights):
+        pos = light.position.astype(dt)[None, :]
+        ldir = pos - p
+        ldir /= np.linalg.norm(ldir, axis=1, keepdims=True)
+        facing = np.einsum("ij,ij->i", n, ldir) > 0
+        side = np.where(np.einsum("ij,ij->i", ng, ldir) >= 0, 1.0, -1.0).astype(dt)[:, None]
+        for name, origin in (("offset", p + ng * (eps * side)), ("raw", p)):
+            # t is in units of the segment: the light sits at t = 1
+            h = query.run(origin, pos - origin, tmin=0.0, tmax=1.0)
+            own = h.hit & (h.tri.astype(np.int64) == tri)
+            if name == "offset":
+                out["facing"][idx, li] = facing
+                out["lit"][idx, li] = facing & ~h.hit
+                out["acne"][idx, li] = facing & own
+            else:
+                out["acne_raw"][idx, li] = facing & own
+    return out
+
+
+def _hit_query(scene, variant: str, grid, backend: str):
+    from gridrt import HitQuery, variants
+    v = variants.get(variant)
+    return HitQuery(scene, intersector=v.intersector, grid=grid, backend=backend, precision=v.precision,
+                    storage=v.storage)
+
+
+def _shadows(config: dict, variant: str, grid) -> tuple:
+    """(hits, shadow_tests) of a variant at a grid on the configuration's primary rays (cached)."""
+    def make():
+        from gridrt import variants
+        scene, o, d = _primary(config)
+        q = _hit_query(scene, variant, grid, config["backend"])
+        hits = q.run(o, d)
+        return hits, shadow_tests(scene, q, hits, d, variants.get(variant).precision)
+    return _cached(("shadows", config["scene"], config["width"], config["height"], variant, grid_label(grid)), make)
+
+
+def hit_figures(config: dict, ref: dict) -> dict:
+    """hit_disagree, tri_disagree (against Embree), acne, acne_no_offset, shadow_mismatch (see the
+    module's docstring) of a configuration's variant and grid."""
+    from .hits import hit_agreement
+    hits, sh = _shadows(config, config["variant"], config["grid"])
+    rhits, rsh = _shadows(config, ref["variant"], ref["grid"])
+    agree = hit_agreement(hits, _embree_hits(config))
+    facing_px = sh["facing"].any(axis=1)
+    nf = max(1, int(facing_px.sum()))
+    same = hits.hit & rhits.hit & (hits.tri == rhits.tri)
+    mismatch = (sh["lit"] != rsh["lit"]).any(axis=1) & same
+    return {"hit_disagree": 1.0 - agree["hit_agree"], "tri_disagree": 1.0 - agree["tri_agree"],
+            "embree": agree, "acne": float(sh["acne"].any(axis=1).sum() / nf),
+            "acne_no_offset": float(sh["acne_raw"].any(axis=1).sum() / nf),
+            "shadow_mismatch": float(mismatch.sum() / max(1, int(same.sum()))), "lit_facing_pixels": int(nf)}
+
+
+def measure_ablation(config: dict, protocol: Protocol) -> dict:
+    """Speed and every accuracy figure of one ablation configuration (see the module docstring)."""
+    from .metrics import psnr_linear, psnr_srgb, ssim
+    figs, img = render_frames(config, protocol)
+    ref = {k: config[k] for k in ("kind", "scene", "backend", "width", "height", "ref_spp", "ref_depth")}
+    ref.update(variant=REFERENCE_VARIANT, grid=scene_settings(config["scene"])["grid"], spp=config["ref_spp"],
+               max_depth=config["ref_depth"])
+    is_ref = all(config[k] == ref[k] for k in ("variant", "spp", "max_depth")) and \
+        grid_label(config["grid"]) == grid_label(ref["grid"])
+    rimg = img if is_ref else reference_image(ref)
+    figs.update(ssim_ref=ssim(img, rimg), psnr_ref=psnr_srgb(img, rimg), psnr_linear_ref=psnr_linear(img, rimg))
+    try:
+        mimg = mitsuba_image(config)
+        figs.update(ssim_mitsuba=ssim(img, mimg), psnr_mitsuba=psnr_srgb(img, mimg))
+    except Exception as e:  # Mitsuba absent (e.g. a bare GPU machine): the rest still stands
+        figs.update(ssim_mitsuba=None, psnr_mitsuba=None, mitsuba_error=f"{type(e).__name__}: {e}")
+    try:
+        figs.update(hit_figures(config, ref))
+    except ImportError as e:  # Embree absent
+        figs.update(hit_error=f"{type(e).__name__}: {e}")
+    return figs
+
+
+# ---------------------------------------------------------------------------------------------
+# the sweep
+# ---------------------------------------------------------------------------------------------
+def _row(config: dict, record: dict | None) -> dict:
+    row = dict(config)
+    if record is None:
+        return row
+    f = record["figures"]
+    row.update({k: v for k, v in f.items() if not isinstance(v, dict)})
+    row["wall_ms"] = f["wall_s"]["median"] * 1e3
+    row["kernel_ms"] = f["kernel_s"]["median"] * 1e3 if f.get("kernel_s") else None
+    row["grid_resolution"] = "x".join(map(str, f["grid"]["resolution"]))
+    return row
+
+
+def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, backend: str | None = None,
+          scale: int = 4, protocol: Protocol = Protocol(1, 3), mode: str = "axes", store: RunStore | None = None,
+          force: bool = False, progress: bool = True, log=print, width: int | None = None,
+          height: int | None = None) -> list[dict]:
+    """Measure an ablation sweep of one scene; one row (dict) per configuration.
+
+    scene: a name of scenes/ (or a path to its .toml). grids, variants, max_depths, spps: the
+    values of each knob (None: ``default_grids``, ``VARIANTS``, ``DEPTHS``, ``SPPS``). Images at
+    1/scale of the scene's size unless width and height are given. Each row holds the
+    configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, ref_spp,
+    ref_depth, axis), the figures of ``measure_ablation`` (fps, ssim_ref, ...), and ``pareto``:
+    whether it is on the (fps, ssim_ref) front of the sweep.
+    """
+    from gridrt import backend as gbackend
+    backend = gbackend.resolve(backend)
+    if width is None or height is None:
+        width, height = scaled_size(scene, scale)
+    configs, _ = configurations(scene, list(grids or default_grids(scene)), list(variants or VARIANTS),
+                                list(max_depths if max_depths is not None else DEPTHS),
+                                list(spps or SPPS), backend, width, height, mode)
+    store = store or RunStore()
+    jobs = [Job(_measured(c), measure_ablation, protocol) for c in configs]
+    records = run_jobs(jobs, store, force=force, desc=f"ablate {scene}", progress=progress, log=log)
+    rows = [_row(c, r) for c, r in zip(configs, records)]
+    ok = [i for i, r in enumerate(rows) if r.get("fps") is not None]
+    front = pareto_front([(rows[i]["fps"], rows[i]["ssim_ref"]) for i in ok])
+    on = {ok[i] for i in front}
+    for i, r in enumerate(rows):
+        r["pareto"] = i in on
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# outputs
+# ---------------------------------------------------------------------------------------------
+COLUMNS = ["axis", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "wall_ms", "kernel_ms",
+           "ssim_ref", "psnr_ref", "ssim_mitsuba", "psnr_mitsuba", "hit_disagree", "tri_disagree", "acne",
+           "acne_no_offset", "shadow_mismatch", "pareto"]
+
+
+def short_label(r: dict, scene_grid) -> str:
+    """'gpu-ii' for the baseline, else what differs from it: 'fp16', 'g46', 'd1', 'spp2' ..."""
+    parts = []
+    if r["variant"] != BASE_VARIANT:
+        parts.append(r["variant"])
+    if grid_label(r["grid"]) != grid_label(scene_grid):
+        parts.append(f"g{grid_label(r['grid'])}")
+    if r["max_depth"] != scene_settings(r["scene"])["max_depth"]:
+        parts.append(f"d{r['max_depth']}")
+    if r["spp"] != 1:
+        parts.append(f"spp{r['spp']}")
+    return " ".join(parts) or BASE_VARIANT
+
+
+def write_outputs(scene: str, rows: list[dict], folder: str, plat: str, tag: str) -> list[str]:
+    """The sweep's table (md, csv) and its fps-SSIM plot; returns the paths."""
+    from .plots import speed_accuracy
+    from .tables import Table, write_table
+    r0 = rows[0]
+    table = Table(f"{scene}.{tag}", f"Ablation of {scene} — {plat} ({r0['backend']})", COLUMNS,
+                  [[r.get(c) if c != "grid" else grid_label(r["grid"]) for c in COLUMNS] for r in rows],
+                  [f"{r0['width']}x{r0['height']} pixels; reference: {REFERENCE_VARIANT}, spp {r0['ref_spp']} "
+                   f"(x{r0['ref_spp']} samples per axis), max_depth {r0['ref_depth']}, the scene's grid. "
+                   "fps = 1/median wall time per frame. ssim_ref/psnr_ref against the reference; "
+                   "*_mitsuba against Mitsuba at the row's own spp and max_depth; hit_disagree/tri_disagree against "
+                   "Embree on the primary rays; acne: fraction of lit-facing pixels whose offset shadow ray hits the "
+                   "triangle it left; acne_no_offset: the same from the surface itself; shadow_mismatch: pixels "
+                   "whose lit-ness differs from the fp64 reference's (harness/ablate.py defines each). "
+                   "pareto: on the (fps, ssim_ref) front."])
+    paths = write_table(table, folder)
+    grid0 = scene_settings(scene)["grid"]
+    pts = [{"x": r["fps"], "y": r["ssim_ref"], "label": short_label(r, grid0), "group": r["axis"]}
+           for r in rows if r.get("fps") is not None]
+    front = pareto_front([(p["x"], p["y"]) for p in pts])
+    paths.append(speed_accuracy(pts, front, os.path.join(folder, f"{scene}.{tag}.png"),
+                                f"{scene}: fps against SSIM to the reference ({r0['width']}x{r0['height']}, {plat})",
+                                ylabel="SSIM against the fp64 / highest-spp / deepest reference"))
+    return paths
+
+
+def summarise(results: dict[str, list[dict]]) -> list[str]:
+    """Markdown lines: per scene, the baseline, the front, and what each knob costs or buys."""
+    lines = []
+    for scene, rows in results.items():
+        ok = [r for r in rows if r.get("fps") is not None]
+        if not ok:
+            continue
+        base = next((r for r in ok if r["axis"] == "base"), ok[0])
+        ref = next((r for r in ok if r["axis"] == "reference"), None)
+        grid0 = scene_settings(scene)["grid"]
+        lines += [f"## {scene}", "",
+                  f"Baseline gpu-ii, grid {grid_label(grid0)}, spp 1: {base['fps']:.2f} fps, SSIM {base['ssim_ref']:.4f} "
+                  f"to the reference" + (f" ({ref['fps']:.2f} fps)" if ref else "") + ".", "",
+                  "| on the front | fps | x baseline | SSIM to ref | SSIM to Mitsuba | acne | acne without offset |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in sorted((r for r in ok if r["pareto"]), key=lambda r: -r["fps"]):
+            sm = "—" if r.get("ssim_mitsuba") is None else f"{r['ssim_mitsuba']:.4f}"
+            lines.append(f"| {short_label(r, grid0)} | {r['fps']:.2f} | {r['fps'] / base['fps']:.2f} | "
+                         f"{r['ssim_ref']:.4f} | {sm} | {r.get('acne', float('nan')):.2e} | "
+                         f"{r.get('acne_no_offset', float('nan')):.2e} |")
+        lines.append("")
+    return lines
+
+
+def _grid_arg(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"grid must be 'auto' or a positive integer, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"grid must be positive, got {n}")
+    return n
+
+
+def _parser() -> argparse.ArgumentParser:
+    from gridrt import variants
+    ap = argparse.ArgumentParser(prog="python -m harness ablate", description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", nargs="+", default=list(DEFAULT_SCENES))
+    ap.add_argument("--grid", nargs="+", type=_grid_arg, help="grid sizes n or 'auto' (default: per scene, "
+                    "a quarter, half, once and twice its grid, and auto)")
+    ap.add_argument("--variant", nargs="+", choices=variants.NAMES, help=f"default: {' '.join(VARIANTS)}")
+    ap.add_argument("--max-depth", nargs="+", type=int, help=f"default: {' '.join(map(str, DEPTHS))}")
+    ap.add_argument("--spp", nargs="+", type=int, help=f"samples per pixel axis (default: {' '.join(map(str, SPPS))})")
+    ap.add_argument("--mode", choices=("axes", "grid"), default="axes",
+                    help="axes: one knob at a time around the baseline; grid: every combination")
+    ap.add_argument("--scale", type=int, default=4, help="images at 1/scale of the scene's size (default 4)")
+    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--frames", type=int, default=3)
+    ap.add_argument("--backend", choices=("llvm", "cuda"))
+    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--results", default=os.path.join(REPO, "results"))
+    ap.add_argument("--no-progress", action="store_true")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from gridrt import BackendError, backend as gbackend
+    try:
+        backend = gbackend.resolve(args.backend)
+    except BackendError as e:
+        print(f"ablate: {e}", file=sys.stderr)
+        return 2
+    store = RunStore(os.path.join(args.results, "runs"), platform_slug())
+    folder = os.path.join(args.results, "ablation")
+    tag = f"{store.slug}.{backend}"
+    plat = platform_name()
+    results = {}
+    t0 = time.perf_counter()
+    for scene in args.scene:
+        rows = sweep(scene, args.grid, args.variant, args.max_depth, args.spp, backend=backend, scale=args.scale,
+                     protocol=Protocol(args.warmup, args.frames), mode=args.mode, store=store, force=args.force,
+                     progress=not args.no_progress,
+                     log=lambda m: print(f"ablate: failed: {m}", file=sys.stderr, flush=True))
+        results[scene] = rows
+        for p in write_outputs(scene, rows, folder, plat, tag):
+            print(f"ablate: wrote {os.path.relpath(p, args.results)}", flush=True)
+    lines = [f"# Ablation summary — {plat} ({backend})", "",
+             "Each scene's Pareto front of (fps, SSIM to its reference), fastest first; 'x baseline' is the fps "
+             "over the baseline's (gpu-ii, the scene's grid, spp 1). Tables and plots beside this file hold "
+             "every configuration.", ""] + summarise(results)
+    path = os.path.join(folder, f"summary.{tag}.md")
+    os.makedirs(folder, exist_ok=True)
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print(f"ablate: {sum(len(r) for r in results.values())} configurations in {time.perf_counter() - t0:.0f} s; "
+          f"summary {os.path.relpath(path, args.results)}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,509 @@
+"""The measurement protocol, the platform record, and the store of runs that lets sweeps resume.
+
+Protocol. A configuration (a dict: kind, scene, variant, backend, grid, width, height, spp,
+max_depth, ...) is measured by building everything once (scene load and grid build are timed and
+reported apart from the frames), rendering ``warmup`` untimed frames (the first one compiles and
+records the frozen kernel), then ``frames`` timed frames. Per frame we keep the wall time (launch
+to synchronised result, ``Renderer.stats['frame_seconds']``) and the kernel time (the sum of the
+frame's ``dr.kernel_history`` execution times). Figures: median, min and max of both, and
+``fps = 1 / median wall``.
+
+Store. Every measured configuration becomes one JSON record,
+``<root>/<platform-slug>/<config-key>.json``, written atomically (a temp file in the same folder,
+then ``os.replace``), holding the configuration, the protocol, the figures, the platform (CPU
+model and cores, GPU name and driver from nvidia-smi when present, Dr.Jit and Mitsuba versions)
+and the date. ``run_jobs`` skips a configuration already on disk for this platform unless
+``force=True``, so an interrupted sweep resumes where it stopped.
+
+    >>> store = RunStore("results/runs")
+    >>> job = Job(frames_config("Pri_V", "gpu-ii", "llvm", grid=2, width=160, height=120),
+    ...           measure_frames, Protocol(2, 5))
+    >>> [record] = run_jobs([job], store)
+    >>> record["figures"]["fps"]
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import functools
+import gc
+import json
+import os
+import platform as _platform
+import re
+import shutil
+import statistics
+import subprocess
+import tempfile
+import time
+import tomllib
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+import gridrt  # noqa: F401  (sets DRJIT_LIBLLVM_PATH before drjit or mitsuba load)
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUNS = os.path.join(REPO, "results", "runs")
+
+
+# ---------------------------------------------------------------------------------------------
+# protocol
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Protocol:
+    """Untimed warm-up frames (at least one: it compiles), then timed frames."""
+    warmup: int = 2
+    frames: int = 5
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def summary(values) -> dict:
+    """{'median', 'min', 'max'} of a non-empty sequence of seconds."""
+    values = [float(v) for v in values]
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
+def time_frames(render: Callable[[], dict], protocol: Protocol) -> dict:
+    """Run the protocol over ``render() -> {'wall': s, 'kernel': s or None}``.
+
+    Returns {'wall_s': summary, 'kernel_s': summary or None, 'fps', 'first_frame_s', 'frames',
+    'warmup'}; the first warm-up frame's wall time is kept apart (it holds the compilation).
+    """
+    first = None
+    for i in range(max(1, protocol.warmup)):
+        t = render()
+        if i == 0:
+            first = t["wall"]
+    walls, kernels = [], []
+    for _ in range(max(1, protocol.frames)):
+        t = render()
+        walls.append(t["wall"])
+        if t.get("kernel") is not None:
+            kernels.append(t["kernel"])
+    wall = summary(walls)
+    return {"wall_s": wall, "kernel_s": summary(kernels) if kernels else None,
+            "fps": 1.0 / wall["median"] if wall["median"] > 0 else float("inf"),
+            "first_frame_s": first, "frames": len(walls), "warmup": max(1, protocol.warmup)}
+
+
+# ---------------------------------------------------------------------------------------------
+# platform
+# ---------------------------------------------------------------------------------------------
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return _platform.processor() or _platform.machine() or "unknown CPU"
+
+
+def _gpus() -> list[dict]:
+    if shutil.which("nvidia-smi") is None:
+        return []
+    try:
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version,memory.total", "--format=csv,noheader"],
+                             capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError):
+        return []
+    if out.returncode != 0:
+        return []
+    gpus = []
+    for line in out.stdout.strip().splitlines():
+        parts = [p.strip() for p in line.split(",")]
+        if len(parts) >= 2:
+            gpus.append({"name": parts[0], "driver": parts[1], "memory": parts[2] if len(parts) > 2 else None})
+    return gpus
+
+
+def _version(dist: str) -> str | None:
+    from importlib import metadata
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+@functools.lru_cache(maxsize=1)
+def platform_info() -> dict:
+    """What a run ran on: CPU model and cores, GPUs (name, driver), library versions, OS."""
+    return {"cpu": _cpu_model(), "cores": os.cpu_count(), "machine": _platform.machine(),
+            "gpus": _gpus(), "os": f"{_platform.system()} {_platform.release()}",
+            "python": _platform.python_version(), "drjit": _version("drjit"), "mitsuba": _version("mitsuba"),
+            "embreex": _version("embreex")}
+
+
+def _slugify(text: str) -> str:
+    text = re.sub(r"\((R|TM)\)|\b(CPU|Processor|with Radeon Graphics)\b|@.*$", "", text, flags=re.IGNORECASE)
+    text = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+    return text or "unknown"
+
+
+def platform_slug(info: dict | None = None) -> str:
+    """A folder name for the platform: ``<cpu>-<cores>c`` plus ``_<gpu>`` when a GPU is present."""
+    info = platform_info() if info is None else info
+    slug = f"{_slugify(info['cpu'])}-{info['cores']}c"
+    if info.get("gpus"):
+        slug += "_" + _slugify(info["gpus"][0]["name"])
+    return slug
+
+
+def platform_name(info: dict | None = None) -> str:
+    """A human name for table titles: 'AMD EPYC, 2 cores' or '..., NVIDIA H100 80GB HBM3 (driver 580.x)'."""
+    info = platform_info() if info is None else info
+    name = f"{info['cpu']}, {info['cores']} cores"
+    if info.get("gpus"):
+        g = info["gpus"][0]
+        name += f", {g['name']} (driver {g['driver']})"
+    return name
+
+
+# ---------------------------------------------------------------------------------------------
+# configurations and their keys
+# ---------------------------------------------------------------------------------------------
+_KEY_ORDER = ("kind", "scene", "variant", "intersector", "precision", "backend", "grid", "width", "height",
+              "spp", "max_depth")
+
+
+def grid_label(grid) -> str:
+    """'92', 'auto', '4x4x8' or 'density2.0' for a grid spec."""
+    if isinstance(grid, (list, tuple)):
+        return "x".join(str(int(g)) for g in grid)
+    if isinstance(grid, dict):
+        return "-".join(f"{k}{v}" for k, v in sorted(grid.items()))
+    return str(grid)
+
+
+def config_key(config: dict) -> str:
+    """A file-name-safe key naming every field of a configuration, known fields first.
+
+    >>> config_key({"kind": "frames", "scene": "Pri_V", "variant": "gpu-ii", "backend": "llvm",
+    ...             "grid": 2, "width": 160, "height": 120, "spp": 1, "max_depth": 5})
+    'frames__Pri_V__gpu-ii__llvm__g2__160x120__spp1__d5'
+    """
+    parts = []
+    c = dict(config)
+    for k in _KEY_ORDER:
+        if k not in c:
+            continue
+        v = c.pop(k)
+        if k == "grid":
+            parts.append(f"g{grid_label(v)}")
+        elif k == "width":
+            parts.append(f"{v}x{c.pop('height', '?')}")
+        elif k == "height":
+            parts.append(f"h{v}")
+        elif k == "spp":
+            parts.append(f"spp{v}")
+        elif k == "max_depth":
+            parts.append(f"d{v}")
+        else:
+            parts.append(str(v))
+    parts += [f"{k}-{c[k]}" for k in sorted(c)]
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", "__".join(parts))
+
+
+@functools.lru_cache(maxsize=None)
+def scene_settings(name: str) -> dict:
+    """A scene file's [render] settings (width, height, spp, max_depth, grid) and its path, without
+    loading its meshes."""
+    from .hits import find_scene
+    path = find_scene(name)
+    with open(path, "rb") as f:
+        doc = tomllib.load(f)
+    r = doc.get("render", {})
+    return {"path": path, "name": doc.get("name", os.path.splitext(os.path.basename(path))[0]),
+            "width": int(r.get("width", 640)), "height": int(r.get("height", 480)), "spp": int(r.get("spp", 1)),
+            "max_depth": int(r.get("max_depth", 5)), "grid": r.get("grid", "auto")}
+
+
+def scaled_size(name: str, scale: int) -> tuple[int, int]:
+    """The scene's image size divided by ``scale`` (at least 8 x 8 pixels)."""
+    s = scene_settings(name)
+    return max(8, s["width"] // scale), max(8, s["height"] // scale)
+
+
+def frames_config(scene: str, variant: str, backend: str, *, grid=None, width=None, height=None, spp=None,
+                  max_depth=None, kind: str = "frames") -> dict:
+    """A full configuration for ``measure_frames``; None takes the scene file's value."""
+    from gridrt import variants
+    s = scene_settings(scene)
+    return {"kind": kind, "scene": scene, "variant": variant, "backend": variants.get(variant).backend or backend,
+            "grid": s["grid"] if grid is None else grid, "width": s["width"] if width is None else int(width),
+            "height": s["height"] if height is None else int(height), "spp": s["spp"] if spp is None else int(spp),
+            "max_depth": s["max_depth"] if max_depth is None else int(max_depth)}
+
+
+# ---------------------------------------------------------------------------------------------
+# the store
+# ---------------------------------------------------------------------------------------------
+def write_json_atomic(path: str, obj) -> str:
+    """Write ``obj`` as JSON so that readers see the old file or the new one, never half of one."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=1, sort_keys=False, default=_json_default)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+class RunStore:
+    """Records of one platform under ``root/<slug>/``; ``slug`` defaults to this machine's."""
+
+    def __init__(self, root: str = RUNS, slug: str | None = None):
+        self.root = root
+        self.slug = slug or platform_slug()
+        self.folder = os.path.join(root, self.slug)
+
+    def path(self, config: dict) -> str:
+        return os.path.join(self.folder, config_key(config) + ".json")
+
+    def has(self, config: dict) -> bool:
+        return os.path.isfile(self.path(config))
+
+    def load(self, config: dict) -> dict | None:
+        """The record of a configuration, or None when it was not measured on this platform."""
+        try:
+            with open(self.path(config)) as f:
+                return json.load(f)
+        except (OSError, json.JSONDecodeError):
+            return None
+
+    def figures(self, config: dict) -> dict | None:
+        rec = self.load(config)
+        return None if rec is None else rec["figures"]
+
+    def save(self, config: dict, figures: dict, protocol: Protocol | None, seconds: float) -> dict:
+        record = {"key": config_key(config), "config": config,
+                  "protocol": protocol.as_dict() if protocol else None, "figures": figures,
+                  "platform": platform_info(), "platform_slug": self.slug,
+                  "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                  "seconds": seconds}
+        write_json_atomic(self.path(config), record)
+        return record
+
+    def records(self, kind: str | None = None) -> list[dict]:
+        """Every record of this platform (of one kind)."""
+        out = []
+        if not os.path.isdir(self.folder):
+            return out
+        for entry in sorted(os.listdir(self.folder)):
+            if entry.endswith(".json") and not entry.startswith("."):
+                if kind is None or entry.startswith(kind + "__"):
+                    with open(os.path.join(self.folder, entry)) as f:
+                        out.append(json.load(f))
+        return out
+
+
+def platforms(root: str = RUNS) -> list[str]:
+    """The platform slugs that have records under ``root``."""
+    if not os.path.isdir(root):
+        return []
+    return sorted(e for e in os.listdir(root) if os.path.isdir(os.path.join(root, e)) and not e.startswith("."))
+
+
+@dataclass
+class Job:
+    """One configuration and the function measuring it: ``measure(config, protocol) -> figures``."""
+    config: dict
+    measure: Callable[[dict, Protocol], dict]
+    protocol: Protocol | None = None
+
+
+def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = "measure",
+             progress: bool = True, log=None) -> list[dict]:
+    """Measure the jobs not yet in the store (all with ``force``); return every job's record, in order.
+
+    A tqdm bar runs over the jobs to measure, with its estimate of the time left. A job that fails
+    is reported through ``log`` and left unrecorded (so a later run retries it); its record is None.
+    """
+    from tqdm import tqdm
+
+    todo = [j for j in jobs if force or not store.has(j.config)]
+    done = {}
+    bar = tqdm(todo, desc=f"{desc} ({len(jobs) - len(todo)} already measured)", unit="cfg",
+               disable=not progress or not todo, dynamic_ncols=True)
+    for job in bar:
+        bar.set_postfix_str(config_key(job.config)[:60])
+        t0 = time.perf_counter()
+        try:
+            figures = job.measure(job.config, job.protocol)
+        except Exception as e:  # a sweep goes on past one bad configuration
+            if log:
+                log(f"{config_key(job.config)}: {type(e).__name__}: {e}")
+            continue
+        finally:
+            gc.collect()
+        done[id(job)] = store.save(job.config, figures, job.protocol, time.perf_counter() - t0)
+    return [done.get(id(j)) or store.load(j.config) for j in jobs]
+
+
+def measured_count(jobs: list[Job], store: RunStore) -> int:
+    """How many of the jobs already have a record."""
+    return sum(store.has(j.config) for j in jobs)
+
+
+# ---------------------------------------------------------------------------------------------
+# scenes, loaded once per process
+# ---------------------------------------------------------------------------------------------
+_SCENES: dict = {}
+
+
+def load_scene(config: dict):
+    """(Scene, load seconds) for a configuration's scene and image settings; cached per process.
+
+    The load time is that of the first load (a cached call returns the same figure).
+    """
+    from gridrt.sceneio import load_scene as _load
+    key = (config["scene"], config["width"], config["height"], config["spp"], config["max_depth"])
+    if key not in _SCENES:
+        if len(_SCENES) > 8:  # keep memory bounded across long sweeps
+            _SCENES.clear()
+        path = scene_settings(config["scene"])["path"]
+        t0 = time.perf_counter()
+        scene = _load(path, width=config["width"], height=config["height"], spp=config["spp"],
+                      max_depth=config["max_depth"])
+        _SCENES[key] = (scene, time.perf_counter() - t0)
+    return _SCENES[key]
+
+
+# ---------------------------------------------------------------------------------------------
+# the measurements
+# ---------------------------------------------------------------------------------------------
+def render_frames(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
+    """gridrt's frames of a configuration: (figures, the last frame (H, W, 3) float32).
+
+    Figures: the ``time_frames`` figures, plus load_s, grid_s (grid build), upload_s (device
+    data), grid (its stats), device_bytes, rays (primary rays per frame), mrays (primary rays
+    per second at the median wall time), kernels (launches per frame).
+    """
+    from gridrt import Renderer
+    scene, load_s = load_scene(config)
+    r = Renderer(scene, config["variant"], backend=config["backend"], grid=config["grid"], spp=config["spp"])
+    last = {}
+
+    def frame():
+        last["img"] = r.render()
+        return {"wall": r.stats["frame_seconds"], "kernel": r.stats.get("kernel_seconds")}
+
+    figs = time_frames(frame, protocol)
+    rays = config["width"] * config["height"] * config["spp"] ** 2
+    figs.update({"load_s": load_s, "grid_s": r.stats["grid_seconds"], "upload_s": r.stats["upload_seconds"],
+                 "grid": r.stats["grid"], "device_bytes": r.stats["device_bytes"], "rays": rays,
+                 "mrays": rays * figs["fps"] / 1e6, "kernels": r.stats.get("kernels"),
+                 "backend": r.backend})
+    img = last["img"]
+    del r
+    return figs, img
+
+
+def measure_frames(config: dict, protocol: Protocol) -> dict:
+    """Figures of gridrt's frames (``render_frames`` without the image)."""
+    return render_frames(config, protocol)[0]
+
+
+_MITSUBA: dict = {}
+
+
+def mitsuba_reference(config: dict):
+    """A ``harness.mitsuba_ref.Reference`` for a configuration's scene and settings (cached)."""
+    from . import mitsuba_ref
+    variant = mitsuba_ref.VARIANTS[config["backend"]]
+    key = (config["scene"], config["width"], config["height"], config["spp"], config["max_depth"], variant)
+    if key not in _MITSUBA:
+        if len(_MITSUBA) > 4:
+            _MITSUBA.clear()
+        scene, _ = load_scene(config)
+        t0 = time.perf_counter()
+        ref = mitsuba_ref.Reference(scene, variant=variant)
+        _MITSUBA[key] = {"ref": ref, "convert_s": time.perf_counter() - t0, "image": None}
+    return _MITSUBA[key]
+
+
+def mitsuba_image(config: dict) -> np.ndarray:
+    """Mitsuba's whitted render (H, W, 3) of a configuration's scene and settings (cached)."""
+    m = mitsuba_reference(config)
+    if m["image"] is None:
+        m["image"] = m["ref"].render()
+    return m["image"]
+
+
+def measure_mitsuba(config: dict, protocol: Protocol) -> dict:
+    """Mitsuba's whitted integrator under the same protocol (wall time only: no kernel split)."""
+    import drjit as dr
+    m = mitsuba_reference(config)
+
+    def frame():
+        t0 = time.perf_counter()
+        img = m["ref"].render()  # returns a numpy copy, so the frame is complete
+        dr.sync_thread()
+        m["image"] = img
+        return {"wall": time.perf_counter() - t0, "kernel": None}
+
+    figs = time_frames(frame, protocol)
+    rays = config["width"] * config["height"] * config["spp"] ** 2
+    figs.update({"convert_s": m["convert_s"], "rays": rays, "mrays": rays * figs["fps"] / 1e6,
+                 "mitsuba_variant": m["ref"].variant})
+    return figs
+
+
+def measure_quality(config: dict, protocol: Protocol) -> dict:
+    """gridrt's frames of a configuration compared with Mitsuba's render of the same settings.
+
+    Figures: ``render_frames``'s, plus ssim, psnr_srgb, psnr_linear, off_pixels, max_abs,
+    mean_abs (``harness.metrics.compare``, gridrt as the test image).
+    """
+    from .metrics import compare
+    figs, img = render_frames(config, protocol)
+    ref = mitsuba_image(config)
+    figs.update(compare(img, ref))
+    return figs
+
+
+def measure_hits(config: dict, protocol: Protocol) -> dict:
+    """gridrt's closest hits of the camera's primary rays against Embree's (robust mode).
+
+    config: kind 'hits', scene, intersector, precision, backend, grid, width, height.
+    Figures: ``harness.hits.hit_agreement`` (gridrt as a, Embree as b), plus mrays and
+    embree_mrays (median of ``protocol.frames`` calls after ``protocol.warmup``, numpy in and
+    out; Embree traces on one thread), build_s (gridrt's grid and device data).
+    """
+    from gridrt import HitQuery
+    from .embree_ref import EmbreeReference, embree_timer, time_mrays
+    from .hits import hit_agreement
+    from .rays import primary_rays
+    scene, load_s = load_scene({**config, "spp": 1, "max_depth": 0})
+    o, d = primary_rays(scene.camera)
+    embree = EmbreeReference(scene)
+    ref = embree.intersect(o, d)
+    t0 = time.perf_counter()
+    q = HitQuery(scene, intersector=config["intersector"], grid=config["grid"], backend=config["backend"],
+                 precision=config["precision"])
+    build_s = time.perf_counter() - t0
+    hits = q.run(o, d)
+    warm, reps = max(1, protocol.warmup), max(1, protocol.frames)
+    ours = time_mrays(lambda: q.run(o, d), len(o), warm, reps)
+    theirs = time_mrays(embree_timer(embree, o, d), len(o), warm, reps)
+    return {**hit_agreement(hits, ref), "mrays": ours.mrays, "embree_mrays": theirs.mrays,
+            "gridrt_s": ours.as_dict(), "embree_s": theirs.as_dict(), "build_s": build_s, "load_s": load_s}

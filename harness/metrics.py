@@ -1,0 +1,162 @@
+"""Image comparison metrics for linear-RGB renders, and image files.
+
+All functions take (H, W, 3) float arrays of linear RGB (any float dtype) unless said otherwise.
+Perceptual figures (SSIM, PSNR on sRGB, off-pixel fraction, error maps) are computed on the
+sRGB-encoded image clamped to [0, 1], i.e. on what a display shows; ``psnr_linear`` compares the
+radiometric values directly.
+
+OpenImageIO is imported only by ``write_image``/``read_image`` (machines without it can still
+compute metrics).
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+
+def srgb(linear: np.ndarray) -> np.ndarray:
+    """sRGB transfer function (IEC 61966-2-1) of linear values clamped to [0, 1]; same shape, float64."""
+    x = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape:
+        raise ValueError(f"images differ in shape: {a.shape} vs {b.shape}")
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"expected (H, W, 3) images, got {a.shape}")
+    return a, b
+
+
+def ssim(a, b) -> float:
+    """Structural similarity of the sRGB-encoded images (skimage, 7x7 window, per channel, mean).
+
+    Images smaller than the 7-pixel window use the largest odd window that fits.
+    """
+    from skimage.metrics import structural_similarity
+    a, b = _pair(a, b)
+    m = min(a.shape[:2])
+    win = 7 if m >= 7 else (m if m % 2 else m - 1)
+    if win < 3:
+        raise ValueError(f"image too small for SSIM: {a.shape}")
+    return float(structural_similarity(srgb(a), srgb(b), channel_axis=-1, data_range=1.0, win_size=win))
+
+
+def _psnr(mse: float, peak: float) -> float:
+    if mse == 0:
+        return math.inf
+    if peak <= 0:
+        return -math.inf
+    return float(10.0 * math.log10(peak * peak / mse))
+
+
+def psnr_srgb(a, b) -> float:
+    """PSNR in dB of the sRGB-encoded images, peak 1 (inf when identical)."""
+    a, b = _pair(a, b)
+    return _psnr(float(np.mean((srgb(a) - srgb(b)) ** 2)), 1.0)
+
+
+def psnr_linear(a, b, peak: float | None = None) -> float:
+    """PSNR in dB of the linear values, unclamped.
+
+    ``peak`` defaults to the maximum of ``b``, the reference: HDR renders have no fixed white, so
+    the figure is relative to the brightest value the reference holds.
+    """
+    a, b = _pair(a, b)
+    a, b = a.astype(np.float64), b.astype(np.float64)
+    if peak is None:
+        peak = float(np.max(b))
+    return _psnr(float(np.mean((a - b) ** 2)), float(peak))
+
+
+def off_pixel_fraction(a, b, tol: float = 1 / 255) -> float:
+    """Fraction of pixels whose sRGB value differs by more than ``tol`` in any channel."""
+    a, b = _pair(a, b)
+    return float(np.mean(np.max(np.abs(srgb(a) - srgb(b)), axis=2) > tol))
+
+
+def error_map(a, b, gain: float = 8.0) -> np.ndarray:
+    """Heat map of the sRGB difference: (H, W, 3) uint8, black = equal, through red and yellow to white.
+
+    The per-pixel error is the maximum channel difference of the sRGB images, times ``gain``
+    (so 1/8 of full scale saturates at the default gain).
+    """
+    a, b = _pair(a, b)
+    e = np.clip(np.max(np.abs(srgb(a) - srgb(b)), axis=2) * gain, 0.0, 1.0)
+    rgb = np.stack([np.clip(3 * e, 0, 1), np.clip(3 * e - 1, 0, 1), np.clip(3 * e - 2, 0, 1)], axis=-1)
+    return np.round(rgb * 255).astype(np.uint8)
+
+
+def compare(a, b) -> dict:
+    """All figures of ``a`` (test) against ``b`` (reference).
+
+    Keys: ssim, psnr_srgb, psnr_linear (peak = max of b), off_pixels (fraction, tol 1/255 on sRGB),
+    max_abs (linear), mean_abs (linear).
+    """
+    a, b = _pair(a, b)
+    diff = np.abs(a.astype(np.float64) - b.astype(np.float64))
+    return {
+        "ssim": ssim(a, b),
+        "psnr_srgb": psnr_srgb(a, b),
+        "psnr_linear": psnr_linear(a, b),
+        "off_pixels": off_pixel_fraction(a, b),
+        "max_abs": float(diff.max()),
+        "mean_abs": float(diff.mean()),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# files
+# ---------------------------------------------------------------------------------------------
+def write_image(path: str, img: np.ndarray) -> str:
+    """Write an image by extension: ``.exr`` linear float32, ``.png`` 8-bit sRGB-encoded.
+
+    ``img`` is (H, W, 3) linear float, or (H, W, 3) uint8 already display-ready (written as is, PNG
+    only). Creates the parent directory; returns ``path``.
+    """
+    import OpenImageIO as oiio
+    img = np.asarray(img)
+    ext = os.path.splitext(path)[1].lower()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    if ext == ".exr":
+        if img.dtype == np.uint8:
+            raise ValueError("EXR files hold linear float images, got uint8")
+        data, fmt = np.ascontiguousarray(img, np.float32), oiio.FLOAT
+    elif ext == ".png":
+        if img.dtype == np.uint8:
+            data = np.ascontiguousarray(img)
+        else:
+            data = np.ascontiguousarray(np.round(srgb(img) * 255).astype(np.uint8))
+        fmt = oiio.UINT8
+    else:
+        raise ValueError(f"unsupported image extension {ext!r}: use .png or .exr")
+    h, w = data.shape[:2]
+    channels = 1 if data.ndim == 2 else data.shape[2]
+    out = oiio.ImageOutput.create(path)
+    if out is None:
+        raise OSError(f"cannot create {path}: {oiio.geterror()}")
+    spec = oiio.ImageSpec(w, h, channels, fmt)
+    if ext == ".png":
+        spec.attribute("oiio:ColorSpace", "sRGB")
+    if not out.open(path, spec) or not out.write_image(data):
+        err = out.geterror()
+        out.close()
+        raise OSError(f"cannot write {path}: {err}")
+    out.close()
+    return path
+
+
+def read_image(path: str) -> np.ndarray:
+    """Read back what ``write_image`` wrote: EXR as float32 linear, PNG as uint8 (H, W, C)."""
+    import OpenImageIO as oiio
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise OSError(f"cannot open {path}: {oiio.geterror()}")
+    spec = inp.spec()
+    fmt = oiio.FLOAT if spec.format == oiio.FLOAT or path.lower().endswith(".exr") else oiio.UINT8
+    data = inp.read_image(fmt)
+    inp.close()
+    return np.asarray(data).reshape(spec.height, spec.width, spec.nchannels)

@@ -1,0 +1,667 @@
+"""`python -m harness tables`: the paper's Tables II-IV and VII-XII regenerated beside its numbers.
+
+    python -m harness tables [--profile tiny|default|full] [--backend llvm|cuda] [--force]
+                             [--scenes Pri_I Dragon ...] [--results DIR]
+
+Measures what the profile asks for (``harness.measure``: records under DIR/runs/<platform>/,
+already measured configurations skipped unless --force), then writes, from the records,
+
+* DIR/tables/table_II-IV.{md,csv}: objects, lights, triangles of each scene, ours and the paper's;
+* per platform and backend P (``<platform-slug>.<backend>``) with records:
+  table_VII.P (gpu-ii fps of Pri_I-V over grid sizes), table_VIII.P (gpu, gpu-ml, gpu-ii at each
+  Pri scene's best grid, best as we measured it), table_IX-XI.P (Dragon, Buddha, Alexandra over
+  the paper's grid sizes, beside the paper's three GPUs), table_XII.P (cpu-ii against gpu-ii),
+  best_grid.P (our best grid against [cbrt N, 3 cbrt N] and against 'auto'),
+  quality.P (SSIM/PSNR against Mitsuba per scene and variant), hits.P (agreement with Embree),
+  speed.P (gridrt over Mitsuba's whitted fps, over Embree's Mrays/s), runs.P.csv (every frame
+  record with median/min/max wall and kernel times);
+* DIR/plots/fps_vs_grid.P.png (ours beside the paper's, each curve over its best) and
+  DIR/plots/speed_accuracy.P.png (variants: speed relative to gpu-ii against SSIM, front marked).
+
+In every table a column ``paper_X`` holds the paper's column X of harness/paper_numbers.toml and
+``ours_X`` ours beside it.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import functools
+import math
+import os
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+
+from . import paper
+from .measure import (REPO, Job, Protocol, RunStore, frames_config, grid_label, measure_frames, measure_hits,
+                      measure_mitsuba, measure_quality, platform_name, platform_slug, platforms, run_jobs,
+                      scaled_size, scene_settings)
+
+PRI = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V")
+BIG = ("Dragon", "Buddha", "Alexandra")
+XII_SCENES = tuple(r["scene"] for r in paper.table("XII"))
+PAPER_SCENES = tuple(paper.scene_names())
+VIII_VARIANTS = ("gpu", "gpu-ml", "gpu-ii")
+INTERSECTORS = ("moller", "classic", "watertight")
+
+
+def paper_sweeps() -> dict[str, tuple[int, ...]]:
+    """The grid sizes the paper sweeps per scene (Table VII for Pri, Table IX for the others)."""
+    out = {s: tuple(paper.load()["tables"]["VII"]["grid_sizes"]) for s in PRI}
+    rows = paper.table("IX")
+    for s in BIG:
+        out[s] = tuple(int(r[f"{s.lower()}_grid"]) for r in rows)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# profiles
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Profile:
+    """What one `tables` run measures.
+
+    scale: image sizes are the paper's divided by this (timing tables); quality_scale likewise for
+    the comparisons with Mitsuba and Embree; sweeps: scene -> grid sizes (gpu-ii); xii: scenes of
+    Table XII; quality_scenes x quality_variants: the image-quality grid; intersectors: those
+    compared with Embree.
+    """
+    name: str
+    scale: int
+    protocol: Protocol
+    sweeps: dict
+    xii: tuple
+    quality_scenes: tuple
+    quality_variants: tuple
+    quality_scale: int
+    intersectors: tuple
+    auto: bool = True
+    summary: str = ""
+
+    def restrict(self, scenes) -> "Profile":
+        """The same profile over only the given scenes (None: all of them)."""
+        if not scenes:
+            return self
+        keep = set(scenes)
+        return dataclasses.replace(self, sweeps={s: g for s, g in self.sweeps.items() if s in keep},
+                                   xii=tuple(s for s in self.xii if s in keep),
+                                   quality_scenes=tuple(s for s in self.quality_scenes if s in keep))
+
+    def describe(self) -> str:
+        return (f"profile `{self.name}`: timing images at 1/{self.scale} of the paper's size per axis"
+                f"{' (the paper`s own)' if self.scale == 1 else ''}, {self.protocol.warmup} warm-up + "
+                f"{self.protocol.frames} timed frames, fps = 1 / median wall time per frame; image and hit "
+                f"comparisons at 1/{self.quality_scale}. {self.summary}").strip()
+
+
+def _profiles() -> dict[str, Profile]:
+    from gridrt import variants
+    sweeps = paper_sweeps()
+    return {
+        "tiny": Profile("tiny", 8, Protocol(1, 2), {"Pri_I": (1, 2)}, (), ("Pri_I",), ("gpu-ii",), 8, ("moller",),
+                        summary="One scene (Pri_I), two grid sizes: a smoke test of the whole pipeline."),
+        "default": Profile("default", 4, Protocol(2, 5), sweeps, XII_SCENES, PAPER_SCENES, variants.NAMES, 4,
+                           INTERSECTORS, summary="The paper's full grid sweeps, at reduced resolution and "
+                           "with fewer frames than `full`."),
+        "full": Profile("full", 1, Protocol(3, 10), sweeps, XII_SCENES, PAPER_SCENES, variants.NAMES, 2,
+                        INTERSECTORS, summary="The paper's sweeps at the paper's resolutions."),
+    }
+
+
+PROFILES = _profiles()
+
+
+# ---------------------------------------------------------------------------------------------
+# configurations
+# ---------------------------------------------------------------------------------------------
+def frames_cfg(p: Profile, scene: str, variant: str, backend: str, grid) -> dict:
+    w, h = scaled_size(scene, p.scale)
+    return frames_config(scene, variant, backend, grid=grid, width=w, height=h)
+
+
+def quality_cfg(p: Profile, scene: str, variant: str, backend: str) -> dict:
+    w, h = scaled_size(scene, p.quality_scale)
+    return frames_config(scene, variant, backend, width=w, height=h, kind="quality")
+
+
+def mitsuba_cfg(p: Profile, scene: str, backend: str) -> dict:
+    w, h = scaled_size(scene, p.quality_scale)
+    s = scene_settings(scene)
+    return {"kind": "mitsuba", "scene": scene, "variant": "whitted", "backend": backend, "width": w, "height": h,
+            "spp": s["spp"], "max_depth": s["max_depth"]}
+
+
+def hits_cfg(p: Profile, scene: str, intersector: str, backend: str) -> dict:
+    w, h = scaled_size(scene, p.quality_scale)
+    return {"kind": "hits", "scene": scene, "intersector": intersector, "precision": "fp32", "backend": backend,
+            "grid": scene_settings(scene)["grid"], "width": w, "height": h}
+
+
+def sweep_jobs(p: Profile, backend: str) -> list[Job]:
+    """gpu-ii over each swept scene's grid sizes, and at 'auto'."""
+    jobs = []
+    for scene, grids in p.sweeps.items():
+        for g in grids + (("auto",) if p.auto else ()):
+            jobs.append(Job(frames_cfg(p, scene, "gpu-ii", backend, g), measure_frames, p.protocol))
+    return jobs
+
+
+def best_grid(p: Profile, scene: str, backend: str, store: RunStore) -> tuple[int | None, float | None]:
+    """(n, fps) of the fastest measured grid of the scene's sweep; (None, None) before measuring."""
+    best = (None, None)
+    for g in p.sweeps.get(scene, ()):
+        f = store.figures(frames_cfg(p, scene, "gpu-ii", backend, g))
+        if f and (best[1] is None or f["fps"] > best[1]):
+            best = (g, f["fps"])
+    return best
+
+
+def variant_jobs(p: Profile, backend: str, store: RunStore) -> list[Job]:
+    """Table VIII's three variants at each Pri scene's best grid; Table XII's cpu-ii and gpu-ii."""
+    jobs = []
+    for scene in PRI:
+        if scene not in p.sweeps:
+            continue
+        g = best_grid(p, scene, backend, store)[0] or paper.scene(scene)["grid"]
+        jobs += [Job(frames_cfg(p, scene, v, backend, g), measure_frames, p.protocol) for v in VIII_VARIANTS]
+    for row in paper.table("XII"):
+        if row["scene"] in p.xii:
+            jobs += [Job(frames_cfg(p, row["scene"], v, backend, row["grid"]), measure_frames, p.protocol)
+                     for v in ("cpu-ii", "gpu-ii")]
+    return jobs
+
+
+def reference_jobs(p: Profile, backend: str) -> list[Job]:
+    """Per scene: Mitsuba's frames, each variant's frames and image against Mitsuba's, and the hits
+    of each intersector against Embree's (scene by scene, so a scene loads once)."""
+    jobs = []
+    for scene in p.quality_scenes:
+        jobs.append(Job(mitsuba_cfg(p, scene, backend), measure_mitsuba, p.protocol))
+        jobs += [Job(quality_cfg(p, scene, v, backend), measure_quality, p.protocol) for v in p.quality_variants]
+        jobs += [Job(hits_cfg(p, scene, i, backend), measure_hits, p.protocol) for i in p.intersectors]
+    return jobs
+
+
+def measure_all(p: Profile, backend: str, store: RunStore, force: bool = False, progress: bool = True,
+                log=print) -> int:
+    """Run every job of the profile not yet measured (all with ``force``); returns how many ran."""
+    ran = 0
+    phases = [("grid sweeps", lambda: sweep_jobs(p, backend)),
+              ("variants", lambda: variant_jobs(p, backend, store)),  # needs the sweeps' best grids
+              ("references", lambda: reference_jobs(p, backend))]
+    seen = set()
+    for name, make in phases:
+        jobs = [j for j in make() if store.path(j.config) not in seen]
+        seen.update(store.path(j.config) for j in jobs)
+        before = {store.path(j.config): _mtime(store.path(j.config)) for j in jobs}
+        run_jobs(jobs, store, force=force, desc=name, progress=progress, log=log)
+        ran += sum(_mtime(path) != before[path] for path in before)
+    return ran
+
+
+def _mtime(path):
+    try:
+        return os.stat(path).st_mtime_ns
+    except OSError:
+        return None
+
+
+# ---------------------------------------------------------------------------------------------
+# tables as data, and their files
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Table:
+    """A table: rows of values under columns; ``notes`` are printed under the title in Markdown."""
+    stem: str
+    title: str
+    columns: list[str]
+    rows: list[list]
+    notes: list[str] = field(default_factory=list)
+
+
+def _md_value(col: str, v) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf"
+        if "ssim" in col or "agree" in col:
+            return f"{v:.4f}"
+        if "fraction" in col or "acne" in col or "off_pixels" in col or "disagree" in col:
+            return f"{v:.2e}" if 0 < abs(v) < 1e-3 else f"{v:.4f}"
+        a = abs(v)
+        return f"{v:.0f}" if a >= 1000 else f"{v:.1f}" if a >= 10 else f"{v:.2f}" if a >= 0.1 else f"{v:.3g}"
+    return str(v)
+
+
+def _csv_value(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else f"{v:.6g}"
+    return str(v)
+
+
+def write_table(t: Table, folder: str) -> list[str]:
+    """Write ``<stem>.md`` (title, notes, pipe table) and ``<stem>.csv`` (header, rows) into folder."""
+    os.makedirs(folder, exist_ok=True)
+    md = os.path.join(folder, t.stem + ".md")
+    lines = [f"# {t.title}", ""]
+    lines += [f"{n}" for n in t.notes] + ([""] if t.notes else [])
+    lines.append("| " + " | ".join(t.columns) + " |")
+    lines.append("|" + "|".join("---" for _ in t.columns) + "|")
+    for r in t.rows:
+        lines.append("| " + " | ".join(_md_value(c, v) for c, v in zip(t.columns, r)) + " |")
+    with open(md, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    path = os.path.join(folder, t.stem + ".csv")
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(t.columns)
+        for r in t.rows:
+            w.writerow([_csv_value(v) for v in r])
+    return [md, path]
+
+
+def read_csv(path: str) -> list[dict]:
+    """A table's CSV as dicts of strings (for tests and later analysis)."""
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _ratio(a, b):
+    return a / b if a is not None and b else None
+
+
+def _fps(store: RunStore, cfg: dict):
+    f = store.figures(cfg)
+    return None if f is None else f["fps"]
+
+
+def _res_note(p: Profile, scenes, scale=None) -> str:
+    scale = scale or p.scale
+    sizes = {}
+    for s in scenes:
+        sizes.setdefault("%dx%d" % scaled_size(s, scale), []).append(s)
+    return "Image sizes: " + "; ".join(f"{k} ({', '.join(v)})" for k, v in sizes.items()) + "."
+
+
+# ---------------------------------------------------------------------------------------------
+# the tables
+# ---------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def scene_counts(name: str) -> dict:
+    """{'objects', 'lights', 'triangles'} of our scene file (loaded once per process)."""
+    from gridrt.sceneio import load_scene
+    scene = load_scene(scene_settings(name)["path"], width=8, height=8)
+    return {"objects": len(scene.object_names), "lights": len(scene.lights), "triangles": scene.num_triangles}
+
+
+def table_scenes() -> Table:
+    """Tables II-IV: each scene's objects, lights and triangles, the paper's beside ours."""
+    cols = ["table", "scene", "figure", "paper_objects", "ours_objects", "paper_lights", "ours_lights",
+            "paper_triangles", "ours_triangles"]
+    rows = []
+    for key in ("II", "III", "IV"):
+        for r in paper.table(key):
+            c = scene_counts(r["scene"])
+            rows.append([key, r["scene"], r["figure"], r["objects"], c["objects"], r["lights"], c["lights"],
+                         r["triangles"], c["triangles"]])
+    notes = ["Objects are the OBJ groups (or files) of our scene, lights its point lights, triangles after "
+             "loading. " + paper.load()["shipped"]["Bunny"]["note"]]
+    return Table("table_II-IV", "Tables II-IV: test cases (paper beside ours)", cols, rows, notes)
+
+
+def _header(p: Profile, plat: str, backend: str) -> list[str]:
+    return [f"Platform: {plat}; backend {backend.upper()}.", f"Measured with {p.describe()}"]
+
+
+def table_vii(p, store, plat, backend) -> Table:
+    spec = paper.load()["tables"]["VII"]
+    grid_cols = spec["columns"][1:]
+    cols = ["scene"] + [f"{pre}_{c}" for c in grid_cols for pre in ("paper", "ours")] + ["paper_best", "ours_best"]
+    rows = []
+    for r in paper.table("VII"):
+        s = r["scene"]
+        row, ours = [s], {}
+        for g, c in zip(spec["grid_sizes"], grid_cols):
+            ours[g] = _fps(store, frames_cfg(p, s, "gpu-ii", backend, g)) if g in p.sweeps.get(s, ()) else None
+            row += [r[c], ours[g]]
+        pbest = max(zip(spec["grid_sizes"], grid_cols), key=lambda gc: r[gc[1]])[0]
+        obest = max((g for g in ours if ours[g] is not None), key=lambda g: ours[g], default=None)
+        rows.append(row + [pbest, obest])
+    notes = _header(p, plat, backend) + [
+        f"fps of RT(GPU-ii) (variant gpu-ii). Paper: {spec['gpu']} at 640x480. " + _res_note(p, PRI),
+        "paper_best / ours_best: the grid n (n x n x n) with the highest fps in the row."]
+    return Table(f"table_VII.{plat_key(store.slug, backend)}",
+                 f"Table VII: fps of RT(GPU-ii) over grid size — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_viii(p, store, plat, backend) -> Table:
+    names = {"gpu": "rt_gpu_fps", "gpu-ml": "rt_gpu_ml_fps", "gpu-ii": "rt_gpu_ii_fps"}
+    cols = ["scene", "paper_optimal_grid", "ours_optimal_grid"]
+    cols += [f"{pre}_{names[v]}" for v in VIII_VARIANTS for pre in ("paper", "ours")]
+    cols += ["paper_ml_over_gpu", "ours_ml_over_gpu", "paper_ii_over_ml", "ours_ii_over_ml"]
+    rows = []
+    for r in paper.table("VIII"):
+        s = r["scene"]
+        g = best_grid(p, s, backend, store)[0] if s in p.sweeps else None
+        fps = {v: (_fps(store, frames_cfg(p, s, v, backend, g)) if g is not None else None) for v in VIII_VARIANTS}
+        row = [s, r["optimal_grid"], g]
+        for v in VIII_VARIANTS:
+            row += [r[names[v]], fps[v]]
+        row += [round(r["rt_gpu_ml_fps"] / r["rt_gpu_fps"], 3), _ratio(fps["gpu-ml"], fps["gpu"]),
+                round(r["rt_gpu_ii_fps"] / r["rt_gpu_ml_fps"], 3), _ratio(fps["gpu-ii"], fps["gpu-ml"])]
+        rows.append(row)
+    t = paper.load()["text"]
+    notes = _header(p, plat, backend) + [
+        "Each variant at the scene's best grid as we measured it (Table VII's sweep). gpu: global-memory "
+        "gathers, opaque constants; gpu-ml: textures and literal constants; gpu-ii: gpu-ml with the Möller-"
+        "Trumbore test. " + _res_note(p, PRI),
+        f"The paper's text: gpu-ml {t['ml_vs_gpu_speedup']}x gpu, gpu-ii {t['ii_vs_ml_speedup']}x gpu-ml."]
+    if backend == "llvm":
+        notes.append("On the LLVM backend Dr.Jit emulates textures in software, so 'texture memory' costs "
+                     "instead of saving: the ratios say nothing about GPU memory spaces there.")
+    return Table(f"table_VIII.{plat_key(store.slug, backend)}",
+                 f"Table VIII: the three GPU variants at the best grid — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_ix_xi(p, store, plat, backend) -> Table:
+    papers = {k: paper.table(k) for k in ("IX", "X", "XI")}
+    gpus = {k: paper.load()["tables"][k]["gpu"] for k in papers}
+    cols = []
+    for s in BIG:
+        k = s.lower()
+        cols += [f"{k}_grid"] + [f"paper_{t}_{k}_fps" for t in papers] + [f"ours_{k}_fps"]
+    rows = []
+    for i in range(len(papers["IX"])):
+        row = []
+        for s in BIG:
+            k = s.lower()
+            g = papers["IX"][i][f"{k}_grid"]
+            ours = _fps(store, frames_cfg(p, s, "gpu-ii", backend, g)) if g in p.sweeps.get(s, ()) else None
+            row += [g] + [papers[t][i][f"{k}_fps"] for t in papers] + [ours]
+        rows.append(row)
+    notes = _header(p, plat, backend) + [
+        "fps of RT(GPU-ii) over grid size. Paper: " + ", ".join(f"Table {t} = {g}" for t, g in gpus.items())
+        + "; Dragon and Buddha at 640x480, Alexandra at 800x600. " + _res_note(p, BIG)]
+    return Table(f"table_IX-XI.{plat_key(store.slug, backend)}",
+                 f"Tables IX-XI: Dragon, Buddha, Alexandra over grid size — ours on {plat} ({backend})",
+                 cols, rows, notes)
+
+
+def table_xii(p, store, plat, backend) -> Table:
+    cols = ["scene", "grid", "paper_cpu_fps", "ours_cpu_fps", "paper_gpu_fps", "ours_gpu_fps",
+            "paper_acceleration", "ours_acceleration"]
+    rows = []
+    for r in paper.table("XII"):
+        s, g = r["scene"], r["grid"]
+        cpu = _fps(store, frames_cfg(p, s, "cpu-ii", backend, g)) if s in p.xii else None
+        gpu = _fps(store, frames_cfg(p, s, "gpu-ii", backend, g)) if s in p.xii else None
+        rows.append([s, g, r["cpu_fps"], cpu, r["gpu_fps"], gpu, r["acceleration"], _ratio(gpu, cpu)])
+    notes = _header(p, plat, backend) + [
+        "CPU = RT(CPU-ii) (variant cpu-ii, always on the LLVM backend); GPU = RT(GPU-ii) (variant gpu-ii); "
+        "acceleration = GPU fps / CPU fps. Paper: GTX260 PC. " + _res_note(p, XII_SCENES)]
+    if backend == "llvm":
+        notes.append("**This machine has no GPU: the 'GPU' column is gpu-ii on the LLVM backend too**, so both "
+                     "columns run on the same CPU and the acceleration only shows the noise between two "
+                     "measurements of nearly the same kernel.")
+    return Table(f"table_XII.{plat_key(store.slug, backend)}",
+                 f"Table XII: RT(CPU-ii) against RT(GPU-ii) — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_best_grid(p, store, plat, backend) -> Table:
+    cols = ["scene", "triangles", "cbrt_n", "three_cbrt_n", "paper_best_grid", "paper_in_range", "ours_best_grid",
+            "ours_best_fps", "ours_in_range", "auto_grid", "auto_fps", "auto_over_best"]
+    rows = []
+    for s in p.sweeps:
+        n = scene_counts(s)["triangles"]
+        lo, hi = n ** (1 / 3), 3 * n ** (1 / 3)
+        pb = paper.scene(s)["grid"]
+        g, fps = best_grid(p, s, backend, store)
+        auto = store.figures(frames_cfg(p, s, "gpu-ii", backend, "auto")) if p.auto else None
+        auto_grid = "x".join(map(str, auto["grid"]["resolution"])) if auto else None
+        rows.append([s, n, lo, hi, pb, lo <= pb <= hi, g, fps, (lo <= g <= hi) if g else None, auto_grid,
+                     auto["fps"] if auto else None, _ratio(auto["fps"] if auto else None, fps)])
+    notes = _header(p, plat, backend) + [
+        "The paper (Section V.C) finds the best grid between cbrt(N) and 3 cbrt(N) cells along the shortest "
+        "axis (N triangles); our grids are cubic n x n x n, as the paper's, so n is compared directly. "
+        "Best = the fastest of the paper's sizes for that scene (our sweep is no finer). 'auto' is gridrt.grid's "
+        "rule: Thrane and Simonsen's 3 cbrt(N) cells along the shortest axis with cubic cells, scaled down where "
+        "that would exceed 32 cells per triangle (flat scenes such as the Pri floors); "
+        "auto_over_best = fps(auto) / fps(best), above 1 when auto beats every swept size."]
+    return Table(f"best_grid.{plat_key(store.slug, backend)}",
+                 f"Best grid size against cbrt(N)..3 cbrt(N) and 'auto' — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_quality(p, store, plat, backend) -> Table:
+    cols = ["scene", "variant", "backend", "grid", "size", "ssim", "psnr_srgb", "psnr_linear", "off_pixels", "fps"]
+    rows = []
+    for s in p.quality_scenes:
+        for v in p.quality_variants:
+            cfg = quality_cfg(p, s, v, backend)
+            f = store.figures(cfg)
+            rows.append([s, v, cfg["backend"], grid_label(cfg["grid"]), f"{cfg['width']}x{cfg['height']}",
+                         *(None,) * 5] if f is None else
+                        [s, v, cfg["backend"], grid_label(cfg["grid"]), f"{cfg['width']}x{cfg['height']}",
+                         f["ssim"], f["psnr_srgb"], f["psnr_linear"], f["off_pixels"], f["fps"]])
+    notes = _header(p, plat, backend) + [
+        "gridrt's image against Mitsuba 3's render of the same scene with the whitted integrator of "
+        "harness/mitsuba_ref.py (same camera, spp and max_depth), at the scene's own grid. SSIM and PSNR "
+        "(sRGB, peak 1) on the sRGB-encoded images clamped to [0, 1]; psnr_linear on radiance (peak = the "
+        "reference's maximum); off_pixels: fraction of pixels off by more than 1/255 in some channel.",
+        "The paper reports no image quality; this table is ours."]
+    return Table(f"quality.{plat_key(store.slug, backend)}",
+                 f"Image quality against Mitsuba — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_hits(p, store, plat, backend) -> Table:
+    cols = ["scene", "intersector", "rays", "hit_agree", "tri_agree", "dt_median", "dt_max", "gridrt_mrays",
+            "embree_mrays", "gridrt_over_embree"]
+    rows = []
+    for s in p.quality_scenes:
+        for i in p.intersectors:
+            f = store.figures(hits_cfg(p, s, i, backend))
+            rows.append([s, i] + ([None] * 8 if f is None else
+                                  [f["rays"], f["hit_agree"], f["tri_agree"], f["dt_median"], f["dt_max"],
+                                   f["mrays"], f["embree_mrays"], _ratio(f["mrays"], f["embree_mrays"])]))
+    notes = _header(p, plat, backend) + [
+        "Closest hits of each scene's primary rays (pixel centres) through gridrt (fp32, the scene's grid) and Embree (robust mode). hit_agree: fraction with the same "
+        "hit/miss; tri_agree: same triangle among rays both hit; dt: |dt|/t on those. Mrays/s: median call, numpy "
+        "rays in and hits out; Embree (embreex) traces on one thread, gridrt on all cores of its backend. "
+        + _res_note(p, p.quality_scenes, p.quality_scale)]
+    return Table(f"hits.{plat_key(store.slug, backend)}",
+                 f"Hit agreement with Embree — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_speed(p, store, plat, backend) -> Table:
+    cols = ["scene", "size", "gridrt_fps", "mitsuba_fps", "gridrt_over_mitsuba", "gridrt_mrays", "embree_mrays",
+            "gridrt_over_embree"]
+    rows = []
+    for s in p.quality_scenes:
+        q = store.figures(quality_cfg(p, s, "gpu-ii", backend))
+        m = store.figures(mitsuba_cfg(p, s, backend))
+        h = store.figures(hits_cfg(p, s, "moller", backend)) if "moller" in p.intersectors else None
+        cfg = mitsuba_cfg(p, s, backend)
+        rows.append([s, f"{cfg['width']}x{cfg['height']}", q and q["fps"], m and m["fps"],
+                     _ratio(q and q["fps"], m and m["fps"]), h and h["mrays"], h and h["embree_mrays"],
+                     _ratio(h and h["mrays"], h and h["embree_mrays"])])
+    notes = _header(p, plat, backend) + [
+        "Whole frames: gridrt gpu-ii against Mitsuba 3's whitted integrator (harness/mitsuba_ref.py) on the "
+        "same scene, image size, spp and max_depth, same protocol (Mitsuba's wall time includes its "
+        "film development and copy out). Primary hits: gridrt's moller intersector against Embree "
+        "(robust, one thread), numpy in and out."]
+    return Table(f"speed.{plat_key(store.slug, backend)}",
+                 f"Speed against Mitsuba and Embree — ours on {plat} ({backend})", cols, rows, notes)
+
+
+def table_runs(store, backend, p: Profile) -> Table:
+    cols = ["kind", "scene", "variant", "backend", "grid", "resolution", "size", "fps", "wall_ms_median",
+            "wall_ms_min", "wall_ms_max", "kernel_ms_median", "kernel_ms_min", "kernel_ms_max", "first_frame_s",
+            "load_s", "grid_s", "upload_s", "frames", "date"]
+    rows = []
+    for kind in ("frames", "quality", "mitsuba"):
+        for rec in store.records(kind):
+            c, f = rec["config"], rec["figures"]
+            if c.get("backend") not in (backend, "llvm"):
+                continue
+            k = f.get("kernel_s") or {}
+            ms = lambda d, key: None if not d else d[key] * 1e3  # noqa: E731
+            rows.append([kind, c["scene"], c.get("variant"), c.get("backend"), grid_label(c.get("grid", "")),
+                         "x".join(map(str, f.get("grid", {}).get("resolution", []))) or None,
+                         f"{c['width']}x{c['height']}", f["fps"], ms(f["wall_s"], "median"), ms(f["wall_s"], "min"),
+                         ms(f["wall_s"], "max"), ms(k, "median"), ms(k, "min"), ms(k, "max"), f.get("first_frame_s"),
+                         f.get("load_s"), f.get("grid_s"), f.get("upload_s"), f.get("frames"), rec["date"]])
+    return Table(f"runs.{plat_key(store.slug, backend)}", f"Every frame record on {store.slug}", cols, rows,
+                 [f"Wall: launch to synchronised frame; kernel: sum of the frame's dr.kernel_history times. {p.describe()}"])
+
+
+def plat_key(slug: str, backend: str) -> str:
+    return f"{slug}.{backend}"
+
+
+# ---------------------------------------------------------------------------------------------
+# plots
+# ---------------------------------------------------------------------------------------------
+def plot_fps_vs_grid(p, store, plat, backend, folder) -> str | None:
+    from .plots import fps_vs_grid
+    panels = {}
+    vii = {r["scene"]: r for r in paper.table("VII")}
+    vii_spec = paper.load()["tables"]["VII"]
+    for s, grids in p.sweeps.items():
+        ours = [(g, _fps(store, frames_cfg(p, s, "gpu-ii", backend, g))) for g in grids]
+        if not any(y for _, y in ours):
+            continue
+        curves = {f"ours ({backend})": ours}
+        if s in vii:
+            curves[f"paper {vii_spec['gpu']}"] = [(g, vii[s][c]) for g, c in zip(vii_spec["grid_sizes"],
+                                                                                 vii_spec["columns"][1:])]
+        else:
+            k = s.lower()
+            for t in ("IX", "X", "XI"):
+                curves[f"paper {paper.load()['tables'][t]['gpu']}"] = [(r[f"{k}_grid"], r[f"{k}_fps"])
+                                                                      for r in paper.table(t)]
+        panels[s] = curves
+    if not panels:
+        return None
+    return fps_vs_grid(panels, os.path.join(folder, f"fps_vs_grid.{plat_key(store.slug, backend)}.png"),
+                       f"fps against grid size, each curve over its best — ours on {plat} ({backend}, 1/{p.scale} size)")
+
+
+def variant_front(p, store, backend) -> list[dict]:
+    """Per variant: geometric mean over scenes of fps relative to gpu-ii, and mean SSIM against Mitsuba."""
+    out = []
+    for v in p.quality_variants:
+        rel, ssim = [], []
+        for s in p.quality_scenes:
+            f = store.figures(quality_cfg(p, s, v, backend))
+            base = store.figures(quality_cfg(p, s, "gpu-ii", backend))
+            if f and base:
+                rel.append(f["fps"] / base["fps"])
+                ssim.append(f["ssim"])
+        if rel:
+            out.append({"variant": v, "x": math.exp(statistics.fmean(math.log(r) for r in rel)),
+                        "y": statistics.fmean(ssim), "min_ssim": min(ssim), "scenes": len(rel), "label": v})
+    return out
+
+
+def plot_speed_accuracy(p, store, plat, backend, folder) -> str | None:
+    from .ablate import pareto_front
+    from .plots import speed_accuracy
+    pts = variant_front(p, store, backend)
+    if not pts:
+        return None
+    front = pareto_front([(q["x"], q["y"]) for q in pts])
+    return speed_accuracy(pts, front, os.path.join(folder, f"speed_accuracy.{plat_key(store.slug, backend)}.png"),
+                          f"variants: speed against accuracy, mean over {pts[0]['scenes']} scenes — {plat} ({backend})",
+                          xlabel="fps relative to gpu-ii (geometric mean over scenes)",
+                          ylabel="SSIM against Mitsuba (mean over scenes)", logx=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole run
+# ---------------------------------------------------------------------------------------------
+def groups(p: Profile, root: str) -> list[tuple[RunStore, str]]:
+    """(store, backend) of every platform under root holding some of the profile's sweep records."""
+    out = []
+    for slug in platforms(root):
+        store = RunStore(root, slug)
+        for backend in ("cuda", "llvm"):
+            cfgs = [j.config for j in sweep_jobs(p, backend)] + [quality_cfg(p, s, "gpu-ii", backend)
+                                                                 for s in p.quality_scenes]
+            if any(store.has(c) for c in cfgs):
+                out.append((store, backend))
+    return out
+
+
+def write_all(p: Profile, results: str) -> list[str]:
+    """Write every table and plot of the profile from the records under ``results/runs``."""
+    root = os.path.join(results, "runs")
+    tables_dir, plots_dir = os.path.join(results, "tables"), os.path.join(results, "plots")
+    written = write_table(table_scenes(), tables_dir)
+    index = [f"# Tables ({p.name} profile)", "", p.describe(), "", "- [Tables II-IV](table_II-IV.md)"]
+    for store, backend in groups(p, root):
+        info = next(iter(store.records()), {}).get("platform")
+        plat = platform_name(info) if info else store.slug
+        for make in (table_vii, table_viii, table_ix_xi, table_xii, table_best_grid, table_quality, table_hits,
+                     table_speed):
+            t = make(p, store, plat, backend)
+            written += write_table(t, tables_dir)
+            index.append(f"- [{t.title}]({t.stem}.md)")
+        written += write_table(table_runs(store, backend, p), tables_dir)
+        for plot in (plot_fps_vs_grid, plot_speed_accuracy):
+            path = plot(p, store, plat, backend, plots_dir)
+            if path:
+                written.append(path)
+                index.append(f"- plot: [{os.path.basename(path)}](../plots/{os.path.basename(path)})")
+    with open(os.path.join(tables_dir, "index.md"), "w") as f:
+        f.write("\n".join(index) + "\n")
+    written.append(os.path.join(tables_dir, "index.md"))
+    return written
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m harness tables", description=__doc__.split("\n")[0])
+    ap.add_argument("--profile", choices=tuple(PROFILES), default="default")
+    ap.add_argument("--backend", choices=("llvm", "cuda"), help="default: CUDA when a GPU is present, else LLVM")
+    ap.add_argument("--force", action="store_true", help="re-measure configurations already on disk")
+    ap.add_argument("--scenes", nargs="+", help="measure only these scenes (tables still list every paper row)")
+    ap.add_argument("--results", default=os.path.join(REPO, "results"), help="results folder (default: results/)")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from gridrt import BackendError, backend as gbackend
+    try:
+        backend = gbackend.resolve(args.backend)
+    except BackendError as e:
+        print(f"tables: {e}", file=sys.stderr)
+        return 2
+    unknown = sorted(set(args.scenes or ()) - set(PAPER_SCENES))
+    if unknown:
+        print(f"tables: unknown scenes {unknown}; the paper's are {', '.join(PAPER_SCENES)}", file=sys.stderr)
+        return 2
+    p = PROFILES[args.profile].restrict(args.scenes)
+    store = RunStore(os.path.join(args.results, "runs"), platform_slug())
+    print(f"tables: {p.describe()}\nplatform {platform_name()} -> {store.folder}; backend {backend}", flush=True)
+    t0 = time.perf_counter()
+    ran = measure_all(p, backend, store, force=args.force, progress=not args.no_progress,
+                      log=lambda m: print(f"tables: failed: {m}", file=sys.stderr, flush=True))
+    t1 = time.perf_counter()
+    written = write_all(p, args.results)
+    t2 = time.perf_counter()
+    print(f"tables: measured {ran} configurations in {t1 - t0:.0f} s, wrote {len(written)} files in "
+          f"{t2 - t1:.0f} s under {args.results}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

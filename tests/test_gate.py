@@ -1,0 +1,169 @@
+"""The image gate on every scene x variant, and proof that the gate rejects broken renders.
+
+Every scene of scenes/*.toml is rendered at a CI size (width 96, the file's aspect ratio) by each
+gridrt variant and by Mitsuba's ``whitted`` integrator in the same run (the Mitsuba image and AOVs
+are computed once per scene); the gate must pass. Failures keep both images and an error map
+under results/gate-failures/<scene>-<variant>/ and say where.
+
+Backend: $GRIDRT_GATE_BACKEND (default llvm).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import gc
+import glob
+import os
+
+import numpy as np
+import pytest
+
+import gridrt
+
+Renderer = getattr(gridrt, "Renderer", None)
+try:
+    from gridrt.sceneio import load_scene
+except ImportError:  # the scene reader is not there yet
+    load_scene = None
+
+pytestmark = pytest.mark.skipif(Renderer is None or load_scene is None,
+                                reason="gridrt.Renderer / gridrt.sceneio.load_scene not available yet")
+
+from harness import gate  # noqa: E402
+from harness import mitsuba_ref as mr  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml")))
+VARIANTS = tuple(getattr(getattr(gridrt, "variants", None), "NAMES", ()))
+WIDTH = 96
+BACKEND = os.environ.get("GRIDRT_GATE_BACKEND", "llvm")
+MI_VARIANT = mr.VARIANTS[BACKEND]
+FAILURES = os.path.join(ROOT, "results", "gate-failures")
+
+
+def _stem(path: str) -> str:
+    return os.path.splitext(os.path.basename(path))[0]
+
+
+def _size(path: str, width: int = WIDTH) -> tuple[int, int]:
+    """(width, height) at ``width`` pixels, keeping the file's aspect ratio."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    with open(path, "rb") as fh:
+        render = tomllib.load(fh).get("render", {})
+    w0, h0 = int(render.get("width", 640)), int(render.get("height", 480))
+    return width, max(1, round(width * h0 / w0))
+
+
+@functools.lru_cache(maxsize=None)
+def scene_at_ci_size(path: str):
+    w, h = _size(path)
+    return load_scene(path, width=w, height=h)
+
+
+@functools.lru_cache(maxsize=None)
+def reference(path: str):
+    """(Mitsuba whitted image, Mitsuba aov) of a scene, once per test session."""
+    scene = scene_at_ci_size(path)
+    return mr.render_whitted(scene, MI_VARIANT), mr.render_aov(scene, MI_VARIANT)
+
+
+def render_gridrt(scene, variant="gpu-ii"):
+    """(image, primary hits) from gridrt; the renderer is released before returning."""
+    r = Renderer(scene, variant, backend=BACKEND)
+    try:
+        return r.render(), r.primary_hits()
+    finally:
+        # one renderer alive at a time: gridrt's frozen frames misbehave when several coexist
+        del r
+        gc.collect()
+
+
+def _report(result, name, variant, img, ref):
+    paths = gate.keep_failure(name, variant, img, ref, result, root=FAILURES)
+    return f"{name} / {variant}: {result.summary()}\n  kept: " + ", ".join(sorted(set(paths.values())))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("path", SCENES, ids=_stem)
+def test_gate_passes(path, variant):
+    scene = scene_at_ci_size(path)
+    ref, aov = reference(path)
+    img, hits = render_gridrt(scene, variant)
+    result = gate.check(img, ref, hits, aov, variant=variant)
+    if not result.passed:
+        pytest.fail(_report(result, _stem(path), variant, img, ref))
+
+
+# ---------------------------------------------------------------------------------------------
+# the gate must reject broken renders
+# ---------------------------------------------------------------------------------------------
+def _scene_path(name):
+    path = os.path.join(ROOT, "scenes", f"{name}.toml")
+    if not os.path.exists(path):
+        pytest.skip(f"scenes/{name}.toml is missing")
+    return path
+
+
+def _must_fail(result, what):
+    assert not result.passed, f"the gate passed a render with {what}: {result.summary()}"
+
+
+@pytest.mark.parametrize("name", ["Pri_III", "Dist_I"])
+def test_gate_rejects_missing_shadows(name):
+    path = _scene_path(name)
+    scene = scene_at_ci_size(path)
+    ref, _ = reference(path)
+    broken = mr.render_whitted(scene, MI_VARIANT, shadows=False)
+    _must_fail(gate.check(broken, ref), "shadows off")
+
+
+@pytest.mark.parametrize("name", ["Bunny", "Dist_I"])
+def test_gate_rejects_camera_shifted_by_one_pixel(name):
+    path = _scene_path(name)
+    scene = scene_at_ci_size(path)
+    ref, aov = reference(path)
+    cam = scene.camera
+    r, _, _ = cam.basis()
+    dist = np.linalg.norm(cam.target.astype(np.float64) - cam.eye)
+    pixel = 2 * np.tan(np.radians(cam.fov) / 2) / cam.height * dist
+    shifted = scene.replace(camera=dataclasses.replace(cam, target=cam.target + r * pixel))
+    img, hits = render_gridrt(shifted)
+    result = gate.check(img, ref, hits, aov)
+    _must_fail(result, "a camera turned by one pixel")
+    assert result.figures["hit_agreement"] < gate.THRESHOLDS.hit_agreement
+
+
+@pytest.mark.parametrize("name", ["Dist_I", "tree_glass"])
+def test_gate_rejects_wrong_index_of_refraction(name):
+    path = _scene_path(name)
+    scene = scene_at_ci_size(path)
+    ref, aov = reference(path)
+    mats = [dataclasses.replace(m, ior=m.ior * 0.9) if m.opacity < 1 else m for m in scene.materials]
+    assert any(m.opacity < 1 for m in scene.used_materials()), "the scene has no refractive material"
+    img, hits = render_gridrt(scene.replace(materials=mats))
+    result = gate.check(img, ref, hits, aov)
+    _must_fail(result, "indices of refraction 10% low")
+    assert result.figures["hit_agreement"] == 1.0  # only the shading tells
+
+
+def test_gate_accepts_the_reference_itself():
+    path = _scene_path("Dist_I")
+    ref, aov = reference(path)
+    result = gate.check(ref, ref, (aov["t"], aov["tri"]), aov)
+    assert result.passed and result.figures["hit_agreement"] == 1.0
+
+
+def test_keep_failure_writes_images(tmp_path):
+    a = np.zeros((8, 12, 3), np.float32)
+    b = a.copy()
+    b[2, 3] = 1.0
+    result = gate.check(a, b)
+    assert not result.passed and result.reasons
+    paths = gate.keep_failure("my scene", "gpu-ii", a, b, result, root=str(tmp_path))
+    assert os.path.dirname(paths["gridrt"]).endswith("my_scene-gpu-ii")
+    for p in paths.values():
+        assert os.path.getsize(p) > 0

@@ -1,0 +1,58 @@
+"""gridrt's hits on the Stanford Bunny against Embree's (robust mode), for each intersector.
+
+512 x 512 primary rays of scenes' Bunny camera, and 100k random rays around it (inside and
+outside its box, axis-parallel and signed-zero directions). Required: hit/miss agreement of at
+least 99.99% of rays, and the same triangle on at least 99.9% of the rays both hit.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import gridrt
+from harness.hits import find_scene, hit_agreement
+from harness.rays import primary_rays, random_rays
+
+pytestmark = [pytest.mark.skipif(getattr(gridrt, "intersect", None) is None,
+                                 reason="gridrt.intersect is not available yet"),
+              pytest.mark.slow]
+
+INTERSECTORS = ("moller", "classic", "watertight")
+
+
+@pytest.fixture(scope="module")
+def bunny():
+    pytest.importorskip("embreex")
+    try:
+        path = find_scene("bunny")
+        from gridrt.sceneio import load_scene
+    except (FileNotFoundError, ImportError) as e:
+        pytest.skip(f"the Bunny scene is not available: {e}")
+    scene = load_scene(path)
+    from harness.embree_ref import EmbreeReference
+
+    embree = EmbreeReference(scene)
+    rays = {"primary 512x512": primary_rays(scene.camera, width=512),
+            "random 100k": random_rays(scene, 100_000, seed=2011)}
+    assert len(rays["primary 512x512"][0]) == 512 * round(512 * scene.camera.height / scene.camera.width)
+    refs = {name: embree.intersect(o, d) for name, (o, d) in rays.items()}
+    return scene, rays, refs
+
+
+@pytest.mark.parametrize("intersector", INTERSECTORS)
+def test_bunny_hits_agree_with_embree(bunny, intersector):
+    scene, rays, refs = bunny
+    # One call for both ray sets: the grid is built once.
+    o = np.concatenate([r[0] for r in rays.values()])
+    d = np.concatenate([r[1] for r in rays.values()])
+    h = gridrt.intersect(scene, o, d, intersector=intersector, grid=scene.grid)
+    start = 0
+    for name, (o, d) in rays.items():
+        ref = refs[name]
+        part = slice(start, start + len(o))
+        start += len(o)
+        assert 0.05 < ref.hit.mean() < 0.95, f"{name}: the rays should both hit and miss the Bunny"
+        a = hit_agreement({"hit": h.hit[part], "t": h.t[part], "tri": h.tri[part]}, ref)
+        assert a["hit_agree"] >= 0.9999, f"{intersector}, {name}: hit/miss agreement {a}"
+        assert a["tri_agree"] >= 0.999, f"{intersector}, {name}: triangle agreement {a}"
+        assert a["dt_median"] < 1e-6, f"{intersector}, {name}: distances {a}"

@@ -1,0 +1,94 @@
+"""harness.metrics: figures with known answers, and image files that survive a round trip."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harness import metrics as M
+
+
+def _img(seed=0, h=24, w=32):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.0, 1.0, (h, w, 3)).astype(np.float32)
+
+
+def test_srgb_transfer_points():
+    x = np.array([0.0, 0.0031308, 0.5, 1.0, 2.0, -1.0])
+    y = M.srgb(x)
+    assert y[0] == 0 and abs(y[1] - 0.04045) < 1e-5
+    assert abs(y[2] - 0.735357) < 1e-5
+    assert y[3] == pytest.approx(1.0) and y[4] == pytest.approx(1.0) and y[5] == 0
+
+
+def test_identical_images():
+    a = _img()
+    assert M.ssim(a, a) == pytest.approx(1.0)
+    assert M.psnr_srgb(a, a) == math.inf
+    assert M.psnr_linear(a, a) == math.inf
+    assert M.off_pixel_fraction(a, a) == 0.0
+    assert not M.error_map(a, a).any()
+    c = M.compare(a, a)
+    assert c["ssim"] == pytest.approx(1.0) and c["psnr_srgb"] == math.inf and c["max_abs"] == 0
+
+
+def test_known_noise_gives_known_psnr():
+    # a constant sRGB offset of delta everywhere: PSNR = -20 log10(delta)
+    rng = np.random.default_rng(1)
+    enc = rng.uniform(0.2, 0.8, (40, 40, 3))
+    delta = 0.01
+    dec = lambda e: np.where(e <= 0.04045, e / 12.92, ((e + 0.055) / 1.055) ** 2.4)  # noqa: E731
+    a, b = dec(enc + delta), dec(enc)
+    assert M.psnr_srgb(a, b) == pytest.approx(-20 * math.log10(delta), abs=1e-6)
+    # linear: +-sigma noise of known mse against a reference with peak 2
+    b = np.full((50, 50, 3), 0.5)
+    b[0, 0, 0] = 2.0
+    signs = np.where(rng.uniform(size=b.shape) < 0.5, -1.0, 1.0)
+    a = b + 0.02 * signs
+    assert M.psnr_linear(a, b) == pytest.approx(10 * math.log10(4 / 0.02 ** 2), abs=1e-9)
+    assert M.psnr_linear(a, b, peak=1.0) == pytest.approx(10 * math.log10(1 / 0.02 ** 2), abs=1e-9)
+
+
+def test_ssim_drops_with_noise():
+    a = _img(2)
+    rng = np.random.default_rng(3)
+    little = np.clip(a + rng.normal(0, 0.002, a.shape), 0, 1)
+    much = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1)
+    assert 0.99 < M.ssim(little, a) < 1.0
+    assert M.ssim(much, a) < M.ssim(little, a)
+
+
+def test_off_fraction_of_one_pixel():
+    a = np.full((10, 20, 3), 0.25, np.float32)
+    b = a.copy()
+    b[3, 7, 1] = 0.5
+    assert M.off_pixel_fraction(b, a) == pytest.approx(1 / 200)
+    # below the 1/255 sRGB tolerance it does not count
+    c = a.copy()
+    c[3, 7, 1] = 0.2502
+    assert M.off_pixel_fraction(c, a) == 0.0
+    m = M.error_map(b, a)
+    assert m.dtype == np.uint8 and m.shape == (10, 20, 3)
+    assert m[3, 7].max() == 255 and np.count_nonzero(m.max(-1)) == 1
+
+
+def test_shape_mismatch_raises():
+    with pytest.raises(ValueError, match="shape"):
+        M.compare(_img(h=8), _img(h=9))
+
+
+def test_round_trip_png_and_exr(tmp_path):
+    pytest.importorskip("OpenImageIO")
+    a = _img(4)
+    a[0, 0] = [3.5, -0.25, 1e-4]  # HDR and negative values survive EXR
+    exr = M.write_image(str(tmp_path / "sub" / "a.exr"), a)
+    back = M.read_image(exr)
+    assert back.dtype == np.float32 and np.array_equal(back, a)
+    png = M.write_image(str(tmp_path / "a.png"), a)
+    back = M.read_image(png)
+    assert back.dtype == np.uint8 and back.shape == a.shape
+    assert np.array_equal(back, np.round(M.srgb(a) * 255).astype(np.uint8))
+    # a uint8 error map is written as is
+    m = M.error_map(a, np.zeros_like(a))
+    assert np.array_equal(M.read_image(M.write_image(str(tmp_path / "e.png"), m)), m)

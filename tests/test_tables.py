@@ -1,0 +1,168 @@
+"""`python -m harness tables --profile tiny` end to end, into a temporary results folder.
+
+One run measures Pri_I at two grid sizes (and the few references the tiny profile asks for);
+the tests then read what it wrote: every expected file, the paper's columns against
+harness/paper_numbers.toml, our columns where measured, the records, and the resume logic.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+
+import pytest
+
+from harness import measure, paper, tables
+
+
+@pytest.fixture(scope="module")
+def backend():
+    from gridrt import backend as gbackend
+    return gbackend.resolve()
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory, backend):
+    root = tmp_path_factory.mktemp("results")
+    assert tables.main(["--profile", "tiny", "--results", str(root), "--no-progress"]) == 0
+    return root
+
+
+@pytest.fixture(scope="module")
+def tag(backend):
+    return f"{measure.platform_slug()}.{backend}"
+
+
+def _csv(results, stem):
+    return tables.read_csv(os.path.join(results, "tables", stem + ".csv"))
+
+
+def _num(text):
+    return None if text == "" else float(text)
+
+
+def test_every_expected_file_exists(results, tag):
+    stems = ["table_II-IV"] + [f"{s}.{tag}" for s in ("table_VII", "table_VIII", "table_IX-XI", "table_XII",
+                                                     "best_grid", "quality", "hits", "speed", "runs")]
+    for stem in stems:
+        for ext in (".md", ".csv"):
+            path = os.path.join(results, "tables", stem + ext)
+            assert os.path.isfile(path) and os.path.getsize(path) > 0, path
+    for plot in ("fps_vs_grid", "speed_accuracy"):
+        with open(os.path.join(results, "plots", f"{plot}.{tag}.png"), "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert os.path.isfile(os.path.join(results, "tables", "index.md"))
+
+
+def _assert_paper_columns(rows, key, paper_rows, columns, prefix="paper_"):
+    assert [r[key] for r in rows] == [str(p[key]) for p in paper_rows]
+    for r, p in zip(rows, paper_rows):
+        for c in columns:
+            assert _num(r[prefix + c]) == pytest.approx(p[c], abs=1e-9), (r[key], c)
+
+
+def test_paper_columns_match_paper_numbers(results, tag):
+    numbers = paper.load()["tables"]
+    for t in ("II", "III", "IV"):
+        rows = [r for r in _csv(results, "table_II-IV") if r["table"] == t]
+        _assert_paper_columns(rows, "scene", paper.table(t), ("objects", "lights", "triangles"))
+    _assert_paper_columns(_csv(results, f"table_VII.{tag}"), "scene", paper.table("VII"), numbers["VII"]["columns"][1:])
+    _assert_paper_columns(_csv(results, f"table_VIII.{tag}"), "scene", paper.table("VIII"),
+                          numbers["VIII"]["columns"][1:])
+    _assert_paper_columns(_csv(results, f"table_XII.{tag}"), "scene", paper.table("XII"),
+                          ("cpu_fps", "gpu_fps", "acceleration"))
+    rows = _csv(results, f"table_IX-XI.{tag}")
+    for t in ("IX", "X", "XI"):
+        for r, p in zip(rows, paper.table(t), strict=True):
+            for s in ("dragon", "buddha", "alexandra"):
+                assert int(r[f"{s}_grid"]) == p[f"{s}_grid"]
+                assert _num(r[f"paper_{t}_{s}_fps"]) == pytest.approx(p[f"{s}_fps"])
+
+
+def test_ours_where_measured_and_blank_elsewhere(results, tag):
+    rows = {r["scene"]: r for r in _csv(results, f"table_VII.{tag}")}
+    assert _num(rows["Pri_I"]["ours_1x1x1"]) > 0 and _num(rows["Pri_I"]["ours_2x2x2"]) > 0
+    assert rows["Pri_I"]["ours_4x4x4"] == "" and rows["Pri_V"]["ours_2x2x2"] == ""
+    viii = {r["scene"]: r for r in _csv(results, f"table_VIII.{tag}")}["Pri_I"]
+    assert int(viii["ours_optimal_grid"]) == int(rows["Pri_I"]["ours_best"])
+    assert all(_num(viii[f"ours_{c}"]) > 0 for c in ("rt_gpu_fps", "rt_gpu_ml_fps", "rt_gpu_ii_fps"))
+    quality = _csv(results, f"quality.{tag}")
+    assert [(q["scene"], q["variant"]) for q in quality] == [("Pri_I", "gpu-ii")]
+    assert 0.9 < float(quality[0]["ssim"]) <= 1.0
+    hits = _csv(results, f"hits.{tag}")
+    assert float(hits[0]["hit_agree"]) > 0.99
+
+
+def test_records_follow_the_protocol(results):
+    store = measure.RunStore(os.path.join(results, "runs"))
+    frames = store.records("frames")
+    assert len(frames) == 5  # two grids and auto, then gpu and gpu-ml at the best
+    for rec in frames:
+        f = rec["figures"]
+        assert f["wall_s"]["min"] <= f["wall_s"]["median"] <= f["wall_s"]["max"]
+        assert f["kernel_s"]["min"] <= f["kernel_s"]["median"] <= f["kernel_s"]["max"]
+        assert f["fps"] == pytest.approx(1.0 / f["wall_s"]["median"])
+        assert f["frames"] == tables.PROFILES["tiny"].protocol.frames
+        assert {"load_s", "grid_s", "upload_s"} <= set(f)
+        assert {"cpu", "cores", "gpus", "drjit", "mitsuba"} <= set(rec["platform"])
+        assert rec["key"] == measure.config_key(rec["config"]) and rec["date"]
+    assert not [n for n in os.listdir(store.folder) if n.startswith(".tmp-")]
+
+
+def _mtimes(folder):
+    return {n: os.stat(os.path.join(folder, n)).st_mtime_ns for n in os.listdir(folder)}
+
+
+def test_second_run_measures_nothing(results, backend):
+    store = measure.RunStore(os.path.join(results, "runs"))
+    before = _mtimes(store.folder)
+    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) == 0
+    assert _mtimes(store.folder) == before
+
+
+def test_force_measures_again(results, backend, tmp_path, monkeypatch):
+    shutil.copytree(results, tmp_path / "copy")
+    store = measure.RunStore(os.path.join(tmp_path / "copy", "runs"))
+    calls = []
+
+    def fake(config, protocol):
+        calls.append(config["kind"])
+        return {"fps": 1.0}
+
+    for name in ("measure_frames", "measure_quality", "measure_mitsuba", "measure_hits"):
+        monkeypatch.setattr(tables, name, fake)
+    n = len(os.listdir(store.folder))
+    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) == 0 and not calls
+    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, force=True, progress=False) == n
+    assert len(calls) == n
+    assert json.load(open(os.path.join(store.folder, os.listdir(store.folder)[0])))["figures"] == {"fps": 1.0}
+
+
+def test_cli_passes_force_and_scenes(monkeypatch, tmp_path):
+    seen = {}
+    monkeypatch.setattr(tables, "measure_all", lambda p, b, s, force, progress, log: seen.update(p=p, force=force) or 0)
+    monkeypatch.setattr(tables, "write_all", lambda p, results: [])
+    assert tables.main(["--profile", "default", "--force", "--scenes", "Dragon", "--results", str(tmp_path)]) == 0
+    assert seen["force"] is True and list(seen["p"].sweeps) == ["Dragon"] and seen["p"].xii == ()
+    assert tables.main(["--scenes", "Nonsense", "--results", str(tmp_path)]) == 2
+
+
+def test_run_jobs_skips_what_is_stored(tmp_path):
+    store = measure.RunStore(str(tmp_path), "test-platform")
+    calls = []
+    jobs = [measure.Job({"kind": "unit", "scene": "x", "n": i}, lambda c, p: calls.append(c["n"]) or {"v": c["n"]})
+            for i in range(3)]
+    assert [r["figures"]["v"] for r in measure.run_jobs(jobs, store, progress=False)] == [0, 1, 2]
+    assert [r["figures"]["v"] for r in measure.run_jobs(jobs, store, progress=False)] == [0, 1, 2]
+    assert calls == [0, 1, 2]
+    measure.run_jobs(jobs[:1], store, force=True, progress=False)
+    assert calls == [0, 1, 2, 0]
+
+
+def test_profile_default_covers_the_papers_sweeps():
+    p = tables.PROFILES["default"]
+    assert p.sweeps["Pri_III"] == (1, 2, 4, 6, 10, 15)
+    assert p.sweeps["Dragon"] == (20, 46, 92, 138, 180, 230) and p.sweeps["Alexandra"] == (1, 3, 6, 10, 15, 30)
+    assert set(p.xii) == {"Dist_I", "Dist_II", "Dist_III", "Bunny"}
+    assert not math.isnan(p.scale) and p.scale > 1
