@@ -248,3 +248,9 @@ def mitsuba_timer(ref: MitsubaReference, origins, directions, tmin=0.0, tmax=np.
         return lambda: ref.intersect(origins, directions, tmin, tmax, coherent)
     ray = ref.device_rays(_prepare(origins, directions, tmin, tmax))
     return lambda: ref.trace(ray, coherent)
+
+
+def gridrt_timer(query, origins, directions, tmin=0.0, tmax=np.inf, mode: str = "first"):
+    """A no-argument callable: ``gridrt.HitQuery.run`` on the rays (numpy in, Hits out; the
+    results come back to numpy, so the device work is finished when it returns)."""
+    return lambda: query.run(origins, directions, tmin, tmax, mode)

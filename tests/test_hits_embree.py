@@ -56,3 +56,16 @@ def test_bunny_hits_agree_with_embree(bunny, intersector):
         assert a["hit_agree"] >= 0.9999, f"{intersector}, {name}: hit/miss agreement {a}"
         assert a["tri_agree"] >= 0.999, f"{intersector}, {name}: triangle agreement {a}"
         assert a["dt_median"] < 1e-6, f"{intersector}, {name}: distances {a}"
+
+
+def test_hit_agreement_counts():
+    a = {"hit": np.array([True, True, False, True, False]), "t": np.array([1.0, 2.0, np.inf, 4.0, np.inf]),
+         "tri": np.array([0, 1, -1, 3, -1])}
+    b = {"hit": np.array([True, True, True, True, False]), "t": np.array([1.0, 2.2, 5.0, 4.0, np.inf]),
+         "tri": np.array([0, 1, 2, 7, -1])}
+    r = hit_agreement(a, b)
+    assert r["rays"] == 5 and r["hit_agree"] == 0.8 and r["only_a"] == 0 and r["only_b"] == 1
+    assert r["common"] == 3 and r["tri_differ"] == 1 and r["tri_agree"] == pytest.approx(2 / 3)
+    assert r["dt_max"] == pytest.approx(0.2 / 2.2) and r["dt_median"] == pytest.approx(0.1 / 2.2)
+    r = hit_agreement(a, b, exclude=np.array([False, False, True, True, False]))
+    assert r["rays"] == 3 and r["hit_agree"] == 1.0 and r["tri_agree"] == 1.0

@@ -1,20 +1,23 @@
 """gridrt.intersect against the float64 brute force, for each intersector.
 
 About 105k rays over three meshes: a soup of large triangles, a soup of small ones with the
-special cases of ``harness.rays.random_soup`` (triangles spanning the box, triangles in cell
-planes, slivers, zero-area ones), and a closed torus. The rays start inside and outside the grid,
-include axis-parallel ones and directions with +0.0 / -0.0 / tiny components, aim at the torus's
-edges and vertices, and carry NaN and Inf components. The brute force runs once per mesh (mode
-'all', which also gives the closest hit); gridrt runs once per mesh, mode and intersector, so its
-kernels compile once and see many rays per call.
+special cases of ``harness.rays.random_soup`` (triangles spanning the box, triangles in axis
+planes, slivers, zero-area ones, quads split in two), and a closed torus. The rays start inside
+and outside the grid, include axis-parallel ones and directions with +0.0 / -0.0 / tiny
+components, aim from inside the torus at its edges and vertices, and carry NaN and Inf
+components. The brute force runs once per mesh (mode 'all', which also gives the closest hit);
+gridrt runs once per mesh, mode and intersector, so its kernels compile once and see many rays
+per call. Two small tests at the end put triangles where a grid is most fragile: in the planes of
+the grid's box, hit from far away, and on the walls between cells.
 
-Rays the brute force calls ambiguous are left out of the exact comparisons: ties between two
-triangles within 1e-6 (relative) and triangles grazed within 1e-4 in barycentric terms (about
-what float32 rounding moves a barycentric coordinate by for these rays). Distances must agree to
-1e-5 relative (or 20 float32 epsilons times the condition number, if larger) plus a millionth
-of the scene size; the condition number
-L^2 / (|n| cos θ) (L the longest edge, n the unnormalised normal, θ the angle of incidence), which
-is how float32 rounding errors in t grow for slivers and grazing rays.
+Rays the brute force calls ambiguous are left out of the exact comparisons: a second triangle
+within 1e-6 (relative) of the closest hit, or within the hit's float32 accuracy if that is wider;
+a triangle grazed within 1e-4 / cos θ in barycentric terms (about what float32 rounding moves a
+barycentric coordinate by for these rays). Distances must agree to 1e-5 relative, or to 20
+float32 epsilons times the hit's condition number if that is larger, plus a millionth of the
+scene size (for hits next to the origin). The condition number L^2 / (|n| cos θ) (L the longest
+edge, n the unnormalised normal, θ the angle of incidence) is how float32 rounding errors in t
+grow for slivers and grazing rays.
 """
 from __future__ import annotations
 
@@ -123,6 +126,20 @@ def cases() -> dict[str, Case]:
                                               _inside_torus_rays(5_000, seed=7)],
                               on_edges=[False, True, False])
     return out
+
+
+def test_ray_sets_hold_the_special_cases(cases):
+    o, d = cases["large soup"].o[:38_000], cases["large soup"].d[:38_000]
+    V = cases["large soup"].V
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    inside = np.all((o >= lo) & (o <= hi), axis=1)
+    assert 0.3 < inside.mean() < 0.6
+    zero = d == 0
+    assert zero.any(axis=1).mean() > 0.2 and (zero.sum(axis=1) == 2).mean() > 0.05   # axis-parallel
+    assert np.signbit(d[zero]).mean() > 0.3 and (~np.signbit(d[zero])).mean() > 0.3   # -0.0 and +0.0
+    length = np.linalg.norm(d, axis=1)
+    assert length.min() < 0.1 and length.max() > 10
+    assert cases["small soup"].on_edges.sum() == 0 and cases["torus"].on_edges.sum() == 10_000
 
 
 def _t_tolerance(case: Case, t: np.ndarray, kappa: np.ndarray) -> np.ndarray:
