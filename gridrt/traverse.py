@@ -1,10 +1,10 @@
 """3D-DDA over the uniform grid (Amanatides & Woo): closest hit, any hit, shadow transmittance.
 
-Cells are visited front to back. The closest-hit query accepts any hit in [t0, t1] but stops only
-once the best hit lies before the current cell's exit, so a triangle found early in a cell it
+Cells are visited front to back. The closest-hit query accepts any hit in [tmin, tmax] but stops
+only once the best hit lies before the current cell's exit, so a triangle found early in a cell it
 merely overlaps is still beaten by a closer one further along. The transmittance and all-hits
 queries must count each ray/triangle crossing once although a triangle may sit in many cells:
-a crossing belongs to the cell whose [t_enter, t_exit) holds its t.
+a crossing belongs to the cell that contains its point (``Traverser._owns``).
 """
 from __future__ import annotations
 
@@ -74,6 +74,11 @@ class Traverser:
     def _setup(self, o, d, tmin, tmax, active):
         """Entry into the grid: (ok, t0, t1, cell, tnext, tdelta, step, tbase).
 
+        t0, t1 are the caller's tmin, tmax: the bounds hits are tested against. They are not
+        clipped to the grid box (no triangle lies outside it), because the box's entry and exit
+        distances, rounded to single precision, could reject a hit on a triangle lying in a face
+        of the box. tbase is the entry distance; ok is False where the ray misses the box.
+
         Done in double precision, relative to the grid's corner: in single precision a ray far
         from the origin (or starting far from the grid) would place its cell walls off by a good
         fraction of a cell, and the DDA would skip the cells the build put its triangles in.
@@ -118,7 +123,7 @@ class Traverser:
             tdelta.append(F(dr.select(pos | neg, cell_size[a] * dr.abs(inv[a]), inf)))
             step.append(dr.select(pos, 1, dr.select(neg, -1, 0)))
         V = t.Vec3
-        return (ok, F(t0), F(t1), m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step), F(t0))
+        return (ok, F(tmin), F(tmax), m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step), F(t0))
 
     @staticmethod
     def _exit(tbase, tnext):
@@ -146,55 +151,84 @@ class Traverser:
     # -- queries ---------------------------------------------------------------------------------
     @dr.syntax
     def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
-        """Closest hit: (hit Bool, t Float, tri UInt32 (INVALID on miss), u, v)."""
+        """Closest hit: (hit Bool, t Float, tri UInt32 (INVALID on miss), u, v).
+
+        One loop whose every iteration either tests the next triangle of the current cell or, for
+        rays whose cell is exhausted, steps to the next cell: lanes of a SIMD packet or a warp stay
+        busy although their cells hold different numbers of triangles (nested loops would idle
+        them until the fullest cell of the packet is done).
+        """
         t, m = self.t, self.t.m
         F = t.Float
         ray = isect.prepare(self.name, o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
+        # Hits are accepted over the caller's [tmin, tmax], not the grid-clipped [t0, t1]: a
+        # triangle in a face of the grid box lies within rounding of t0 or t1.
+        lo_t, hi_t = F(tmin), F(tmax)
         best_t = F(dr.inf)
         best_tri = m.UInt32(INVALID)
         best_u = F(0)
         best_v = F(0)
+        k, end = self.s.cell(self._cell_index(cell), search)
         while search:
-            start, end = self.s.cell(self._cell_index(cell), search)
-            k = m.UInt32(start)
-            while search & (k < end):
-                tri = self.s.ref(k, search)
-                v0, v1, v2 = self.s.triangle(tri, search)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, dr.minimum(t1, best_t))
-                hit &= search & (th < best_t)
+            if k < end:
+                tri = self.s.ref(k)
+                v0, v1, v2 = self.s.triangle(tri)
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, dr.minimum(hi_t, best_t))
+                hit &= th < best_t
                 best_t = dr.select(hit, th, best_t)
                 best_tri = dr.select(hit, tri, best_tri)
                 best_u = dr.select(hit, u, best_u)
                 best_v = dr.select(hit, v, best_v)
                 k += 1
-            t_exit = self._exit(tbase, tnext)
-            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
-            search &= (best_t > t_exit) & (t_exit <= t1) & inside
+            else:
+                t_exit = self._exit(tbase, tnext)
+                cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+                search &= (best_t > t_exit) & (t_exit <= t1) & inside
+                k, end = self.s.cell(self._cell_index(cell), search)
         found = best_tri != INVALID
         return found, dr.select(found, best_t, dr.inf), best_tri, best_u, best_v
 
     @dr.syntax
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
-        """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool."""
-        m = self.t.m
+        """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool. One loop, as ``closest``."""
+        m, F = self.t.m, self.t.Float
         ray = isect.prepare(self.name, o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
+        lo_t, hi_t = F(tmin), F(tmax)
         blocked = m.Bool(False)
+        k, end = self.s.cell(self._cell_index(cell), search)
         while search:
-            start, end = self.s.cell(self._cell_index(cell), search)
-            k = m.UInt32(start)
-            while search & (k < end):
-                tri = self.s.ref(k, search)
-                v0, v1, v2 = self.s.triangle(tri, search)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
-                blocked |= search & hit
+            if k < end:
+                tri = self.s.ref(k)
+                v0, v1, v2 = self.s.triangle(tri)
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+                blocked |= hit
                 search &= ~hit
                 k += 1
-            t_exit = self._exit(tbase, tnext)
-            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
-            search &= (t_exit <= t1) & inside
+            else:
+                t_exit = self._exit(tbase, tnext)
+                cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+                search &= (t_exit <= t1) & inside
+                k, end = self.s.cell(self._cell_index(cell), search)
         return blocked
+
+    def _owns(self, cell, v0, v1, v2, u, v):
+        """Whether ``cell`` holds the crossing at barycentrics (u, v): each crossing has one owner.
+
+        The point is rebuilt from the triangle (not from the ray, whose t carries the rounding of
+        a long ray) in double precision, and located with the floor arithmetic of the build, so a
+        crossing on or near a cell wall is counted in exactly one of the cells listing it.
+        """
+        F64 = dr.float64_array_t(self.t.Float)
+        uu, vv = F64(u), F64(v)
+        w = 1.0 - uu - vv
+        own = self.t.m.Bool(True)
+        for a in range(3):
+            p = F64(v0[a]) * w + F64(v1[a]) * uu + F64(v2[a]) * vv
+            c = self.t.m.Int32(dr.floor((p - F64(self.gc.lo[a])) * F64(self.gc.inv_cell[a])))
+            own &= dr.clip(c, 0, self.gc.res[a] - 1) == cell[a]
+        return own
 
     @dr.syntax
     def transmittance(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
@@ -203,18 +237,19 @@ class Traverser:
         F = t.Float
         ray = isect.prepare(self.name, o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
+        lo_t, hi_t = F(tmin), F(tmax)
         trans = F(1.0)
         last_t = F(-dr.inf)
-        t_enter = F(t0)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
-            t_exit = self._exit(tbase, tnext)
             k = m.UInt32(start)
             while search & (k < end):
                 tri = self.s.ref(k, search)
                 v0, v1, v2 = self.s.triangle(tri, search)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
-                own = search & hit & (th >= t_enter) & ((th < t_exit) | (t_exit >= t1))
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+                own = search & hit
+                if own:
+                    own &= self._owns(cell, v0, v1, v2, u, v)
                 # A ray through a shared edge or vertex hits every triangle there at one t: that
                 # is one crossing of the surface, not several.
                 own &= dr.abs(th - last_t) > SAME_CROSSING * dr.abs(th)
@@ -224,9 +259,9 @@ class Traverser:
                     last_t = F(th)
                 search &= trans > 0
                 k += 1
+            t_exit = self._exit(tbase, tnext)
             cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
             search &= (t_exit <= t1) & inside
-            t_enter = F(t_exit)
         return trans
 
     @dr.syntax
@@ -240,17 +275,18 @@ class Traverser:
         F = t.Float
         ray = isect.prepare(self.name, o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
+        lo_t, hi_t = F(tmin), F(tmax)
         idx = dr.arange(m.UInt32, dr.width(search))
-        t_enter = F(t0)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
-            t_exit = self._exit(tbase, tnext)
             k = m.UInt32(start)
             while search & (k < end):
                 tri = self.s.ref(k, search)
                 v0, v1, v2 = self.s.triangle(tri, search)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, t0, t1)
-                own = search & hit & (th >= t_enter) & ((th < t_exit) | (t_exit >= t1))
+                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+                own = search & hit
+                if own:
+                    own &= self._owns(cell, v0, v1, v2, u, v)
                 slot = dr.scatter_inc(counts, idx, own)
                 keep = own & (slot < capacity)
                 j = idx * capacity + slot
@@ -259,6 +295,6 @@ class Traverser:
                 dr.scatter(out_u, u, j, keep)
                 dr.scatter(out_v, v, j, keep)
                 k += 1
+            t_exit = self._exit(tbase, tnext)
             cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
             search &= (t_exit <= t1) & inside
-            t_enter = F(t_exit)
