@@ -10,14 +10,17 @@
 The knobs: grid size, memory variant (gpu: gathers and opaque constants; gpu-ml: textures and
 literals), intersector (gpu-ml: classic; gpu-ii: Möller-Trumbore; watertight), precision (fp16
 storage, fp32, fp64: the variants of those names), max_depth and spp. ``mode='axes'`` varies one
-knob at a time around the baseline (gpu-ii, the scene's grid and max_depth, spp 1);
+knob at a time around the baseline (gpu-ii, grid 'auto', the scene's max_depth, spp 1);
 ``mode='grid'`` measures every combination.
 
 Every configuration records (as a ``harness.measure`` record, kind 'ablate', so a sweep resumes):
 
-* speed: fps (1 / median wall time per frame) and the wall and kernel times;
+* speed: fps (1 / median wall time per frame), the wall and kernel times, and x_base: fps over
+  the baseline's fps, the two timed frame by frame in turn (``measure.time_interleaved``) so that
+  load from other processes cancels out of the ratio; the Pareto front is taken on x_base;
 * ssim_ref, psnr_ref: against the most accurate configuration of the sweep, the *reference*:
-  fp64, the sweep's highest spp and deepest max_depth, at the scene's grid;
+  fp64, the sweep's highest spp and deepest max_depth, at the baseline's grid (the grid changes
+  which cells are visited, not the hits);
 * ssim_mitsuba, psnr_mitsuba: against Mitsuba's whitted render at the configuration's own spp and
   max_depth (so this isolates gridrt's error from the truncation of the ray tree and sampling);
 * hit_disagree, tri_disagree: on the primary rays through the pixel centres, the fraction of rays
@@ -34,7 +37,7 @@ Every configuration records (as a ``harness.measure`` record, kind 'ablate', so 
   from the reference's.
 
 Outputs under results/ablation/: ``<scene>.<platform>.<backend>.{md,csv}``, the fps-SSIM plot
-``<scene>.<platform>.<backend>.png`` with the Pareto front (max fps, max SSIM) marked, and
+``<scene>.<platform>.<backend>.png`` with the Pareto front (max x_base, max SSIM) marked, and
 ``summary.<platform>.<backend>.md``.
 """
 from __future__ import annotations
@@ -47,13 +50,16 @@ import time
 
 import numpy as np
 
-from .measure import (REPO, Job, Protocol, RunStore, frames_config, grid_label, load_scene, mitsuba_image,
-                      platform_name, platform_slug, render_frames, run_jobs, scaled_size, scene_settings)
+from .measure import (REPO, Job, Protocol, RunStore, build_figures, frames_config, grid_label, gridrt_renderer,
+                      load_scene, mitsuba_image, platform_name, platform_slug, run_jobs, scaled_size,
+                      scene_settings, time_interleaved)
 
 DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
 VARIANTS = ("gpu", "gpu-ml", "gpu-ii", "watertight", "fp16", "fp64")
-"""The ablated variants (cpu-ii is gpu-ii pinned to the LLVM backend: the same kernel on a CPU)."""
+"""The ablated variants on any backend; on LLVM cpu-ii joins them (gathers with Möller-Trumbore:
+it separates the storage from the intersector; on CUDA it would change the backend too)."""
 BASE_VARIANT = "gpu-ii"
+BASE_GRID = "auto"
 REFERENCE_VARIANT = "fp64"
 DEPTHS = (0, 1, 2, 5)
 SPPS = (1, 2, 4)
@@ -86,29 +92,34 @@ def pareto_front(points) -> list[int]:
 # configurations
 # ---------------------------------------------------------------------------------------------
 def default_grids(scene: str) -> list:
-    """A quarter, half, once and twice the scene's grid size, and 'auto'."""
-    g = scene_settings(scene)["grid"]
-    if not isinstance(g, int):
-        return [g, "auto"] if g != "auto" else ["auto"]
-    return sorted({max(1, round(g * f)) for f in (0.25, 0.5, 1.0, 2.0)}) + ["auto"]
+    """Grid sizes n around the paper's range: cbrt(N) times 1/2, 1, 2, 3 (N triangles), the scene
+    file's own grid, and 'auto'."""
+    from gridrt.sceneio import load_scene as _load
+    n = _load(scene_settings(scene)["path"], width=8, height=8).num_triangles
+    sizes = {max(1, round(n ** (1 / 3) * f)) for f in (0.5, 1.0, 2.0, 3.0)}
+    own = scene_settings(scene)["grid"]
+    if isinstance(own, int):
+        sizes.add(own)
+    return sorted(sizes) + ["auto"]
 
 
 def configurations(scene: str, grids, variants, max_depths, spps, backend: str, width: int, height: int,
                    mode: str = "axes") -> tuple[list[dict], dict]:
     """(the sweep's configurations with an 'axis' label each, the reference configuration).
 
-    The reference is the fp64 render at the deepest max_depth and highest spp, scene grid; it is
-    part of the sweep too.
+    The baseline is gpu-ii at grid 'auto', the scene's max_depth, spp 1; the reference the fp64
+    render at the deepest max_depth and highest spp, at the baseline's grid. Both are part of the
+    sweep.
     """
     s = scene_settings(scene)
-    base = {"grid": s["grid"], "variant": BASE_VARIANT, "max_depth": s["max_depth"], "spp": 1}
+    base = {"grid": BASE_GRID, "variant": BASE_VARIANT, "max_depth": s["max_depth"], "spp": 1}
     ref_depth = max(list(max_depths) + [base["max_depth"]])
     ref_spp = max(list(spps) + [base["spp"]])
 
     def cfg(grid, variant, depth, spp):
         c = frames_config(scene, variant, backend, grid=grid, width=width, height=height, spp=spp, max_depth=depth,
                           kind="ablate")
-        c.update(ref_spp=ref_spp, ref_depth=ref_depth)
+        c.update(base_grid=base["grid"], ref_spp=ref_spp, ref_depth=ref_depth)
         return c
 
     out, seen = [], set()
@@ -274,12 +285,43 @@ def hit_figures(config: dict, ref: dict) -> dict:
             "shadow_mismatch": float(mismatch.sum() / max(1, int(same.sum()))), "lit_facing_pixels": int(nf)}
 
 
+def baseline_of(config: dict) -> dict:
+    """The baseline configuration a configuration is timed against."""
+    return dict(config, variant=BASE_VARIANT, grid=config["base_grid"], spp=1,
+                max_depth=scene_settings(config["scene"])["max_depth"])
+
+
+def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
+    """(figures, last image) of a configuration timed frame by frame in turn with its baseline.
+
+    Figures: the configuration's time figures and build figures, fps_base (the baseline's fps in
+    the same window) and x_base = fps / fps_base.
+    """
+    base = baseline_of(config)
+    same = all(grid_label(config[k]) == grid_label(base[k]) for k in ("variant", "grid", "spp", "max_depth"))
+    _, load_s = load_scene(config)
+    r, frame, last = gridrt_renderer(config)
+    renders = {"config": frame}
+    keep = [r]
+    if not same:
+        rb, renders["base"], _ = gridrt_renderer(base)
+        keep.append(rb)
+    timed = time_interleaved(renders, protocol)
+    figs = dict(timed["config"], load_s=load_s, **build_figures(r))
+    figs["fps_base"] = timed["base"]["fps"] if not same else figs["fps"]
+    figs["x_base"] = figs["fps"] / figs["fps_base"]
+    img = last["img"]
+    del keep, r
+    return figs, img
+
+
 def measure_ablation(config: dict, protocol: Protocol) -> dict:
     """Speed and every accuracy figure of one ablation configuration (see the module docstring)."""
     from .metrics import psnr_linear, psnr_srgb, ssim
-    figs, img = render_frames(config, protocol)
-    ref = {k: config[k] for k in ("kind", "scene", "backend", "width", "height", "ref_spp", "ref_depth")}
-    ref.update(variant=REFERENCE_VARIANT, grid=scene_settings(config["scene"])["grid"], spp=config["ref_spp"],
+    figs, img = time_against_baseline(config, protocol)
+    ref = {k: config[k] for k in ("kind", "scene", "backend", "width", "height", "base_grid", "ref_spp",
+                                  "ref_depth")}
+    ref.update(variant=REFERENCE_VARIANT, grid=config["base_grid"], spp=config["ref_spp"],
                max_depth=config["ref_depth"])
     is_ref = all(config[k] == ref[k] for k in ("variant", "spp", "max_depth")) and \
         grid_label(config["grid"]) == grid_label(ref["grid"])
@@ -313,7 +355,7 @@ def _row(config: dict, record: dict | None) -> dict:
 
 
 def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, backend: str | None = None,
-          scale: int = 4, protocol: Protocol = Protocol(1, 3), mode: str = "axes", store: RunStore | None = None,
+          scale: int = 2, protocol: Protocol = Protocol(2, 5), mode: str = "axes", store: RunStore | None = None,
           force: bool = False, progress: bool = True, log=print, width: int | None = None,
           height: int | None = None) -> list[dict]:
     """Measure an ablation sweep of one scene; one row (dict) per configuration.
@@ -321,15 +363,16 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
     scene: a name of scenes/ (or a path to its .toml). grids, variants, max_depths, spps: the
     values of each knob (None: ``default_grids``, ``VARIANTS``, ``DEPTHS``, ``SPPS``). Images at
     1/scale of the scene's size unless width and height are given. Each row holds the
-    configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, ref_spp,
-    ref_depth, axis), the figures of ``measure_ablation`` (fps, ssim_ref, ...), and ``pareto``:
-    whether it is on the (fps, ssim_ref) front of the sweep.
+    configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, base_grid,
+    ref_spp, ref_depth, axis), the figures of ``measure_ablation`` (fps, x_base, ssim_ref, ...),
+    and ``pareto``: whether it is on the (x_base, ssim_ref) front of the sweep.
     """
     from gridrt import backend as gbackend
     backend = gbackend.resolve(backend)
     if width is None or height is None:
         width, height = scaled_size(scene, scale)
-    configs, _ = configurations(scene, list(grids or default_grids(scene)), list(variants or VARIANTS),
+    variants = variants or (VARIANTS + ("cpu-ii",) if backend == "llvm" else VARIANTS)
+    configs, _ = configurations(scene, list(grids or default_grids(scene)), list(variants),
                                 list(max_depths if max_depths is not None else DEPTHS),
                                 list(spps or SPPS), backend, width, height, mode)
     store = store or RunStore()
@@ -337,7 +380,7 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
     records = run_jobs(jobs, store, force=force, desc=f"ablate {scene}", progress=progress, log=log)
     rows = [_row(c, r) for c, r in zip(configs, records)]
     ok = [i for i, r in enumerate(rows) if r.get("fps") is not None]
-    front = pareto_front([(rows[i]["fps"], rows[i]["ssim_ref"]) for i in ok])
+    front = pareto_front([(rows[i]["x_base"], rows[i]["ssim_ref"]) for i in ok])
     on = {ok[i] for i in front}
     for i, r in enumerate(rows):
         r["pareto"] = i in on
@@ -347,17 +390,17 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
 # ---------------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------------
-COLUMNS = ["axis", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "wall_ms", "kernel_ms",
+COLUMNS = ["axis", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "x_base", "wall_ms", "kernel_ms",
            "ssim_ref", "psnr_ref", "ssim_mitsuba", "psnr_mitsuba", "hit_disagree", "tri_disagree", "acne",
            "acne_no_offset", "shadow_mismatch", "pareto"]
 
 
-def short_label(r: dict, scene_grid) -> str:
+def short_label(r: dict) -> str:
     """'gpu-ii' for the baseline, else what differs from it: 'fp16', 'g46', 'd1', 'spp2' ..."""
     parts = []
     if r["variant"] != BASE_VARIANT:
         parts.append(r["variant"])
-    if grid_label(r["grid"]) != grid_label(scene_grid):
+    if grid_label(r["grid"]) != grid_label(r["base_grid"]):
         parts.append(f"g{grid_label(r['grid'])}")
     if r["max_depth"] != scene_settings(r["scene"])["max_depth"]:
         parts.append(f"d{r['max_depth']}")
@@ -373,21 +416,24 @@ def write_outputs(scene: str, rows: list[dict], folder: str, plat: str, tag: str
     r0 = rows[0]
     table = Table(f"{scene}.{tag}", f"Ablation of {scene} — {plat} ({r0['backend']})", COLUMNS,
                   [[r.get(c) if c != "grid" else grid_label(r["grid"]) for c in COLUMNS] for r in rows],
-                  [f"{r0['width']}x{r0['height']} pixels; reference: {REFERENCE_VARIANT}, spp {r0['ref_spp']} "
-                   f"(x{r0['ref_spp']} samples per axis), max_depth {r0['ref_depth']}, the scene's grid. "
-                   "fps = 1/median wall time per frame. ssim_ref/psnr_ref against the reference; "
+                  [f"{r0['width']}x{r0['height']} pixels; baseline: {BASE_VARIANT}, grid {r0['base_grid']}, spp 1, "
+                   f"the scene's max_depth; reference: {REFERENCE_VARIANT}, spp {r0['ref_spp']} "
+                   f"({r0['ref_spp']} x {r0['ref_spp']} samples per pixel), max_depth {r0['ref_depth']}, the "
+                   "baseline's grid. fps = 1/median wall time per frame; x_base = fps over the baseline's fps, the "
+                   "two timed frame by frame in turn. ssim_ref/psnr_ref against the reference; "
                    "*_mitsuba against Mitsuba at the row's own spp and max_depth; hit_disagree/tri_disagree against "
                    "Embree on the primary rays; acne: fraction of lit-facing pixels whose offset shadow ray hits the "
                    "triangle it left; acne_no_offset: the same from the surface itself; shadow_mismatch: pixels "
                    "whose lit-ness differs from the fp64 reference's (harness/ablate.py defines each). "
-                   "pareto: on the (fps, ssim_ref) front."])
+                   "pareto: on the (x_base, ssim_ref) front."])
     paths = write_table(table, folder)
-    grid0 = scene_settings(scene)["grid"]
-    pts = [{"x": r["fps"], "y": r["ssim_ref"], "label": short_label(r, grid0), "group": r["axis"]}
+    pts = [{"x": r["x_base"], "y": r["ssim_ref"], "label": short_label(r), "group": r["axis"]}
            for r in rows if r.get("fps") is not None]
     front = pareto_front([(p["x"], p["y"]) for p in pts])
     paths.append(speed_accuracy(pts, front, os.path.join(folder, f"{scene}.{tag}.png"),
-                                f"{scene}: fps against SSIM to the reference ({r0['width']}x{r0['height']}, {plat})",
+                                f"{scene}: speed against SSIM to the reference ({r0['width']}x{r0['height']}, {plat})",
+                                xlabel=f"fps / baseline fps ({BASE_VARIANT}, grid {r0['base_grid']}, spp 1; "
+                                       "timed in turn)",
                                 ylabel="SSIM against the fp64 / highest-spp / deepest reference"))
     return paths
 
@@ -401,16 +447,16 @@ def summarise(results: dict[str, list[dict]]) -> list[str]:
             continue
         base = next((r for r in ok if r["axis"] == "base"), ok[0])
         ref = next((r for r in ok if r["axis"] == "reference"), None)
-        grid0 = scene_settings(scene)["grid"]
         lines += [f"## {scene}", "",
-                  f"Baseline gpu-ii, grid {grid_label(grid0)}, spp 1: {base['fps']:.2f} fps, SSIM {base['ssim_ref']:.4f} "
-                  f"to the reference" + (f" ({ref['fps']:.2f} fps)" if ref else "") + ".", "",
-                  "| on the front | fps | x baseline | SSIM to ref | SSIM to Mitsuba | acne | acne without offset |",
-                  "|---|---|---|---|---|---|---|"]
-        for r in sorted((r for r in ok if r["pareto"]), key=lambda r: -r["fps"]):
+                  f"Baseline gpu-ii, grid {grid_label(base['base_grid'])} ({base['grid_resolution']}), spp 1, "
+                  f"{base['width']}x{base['height']}: {base['fps']:.2f} fps, SSIM {base['ssim_ref']:.4f} to the "
+                  "reference" + (f" (which runs at {ref['x_base']:.3f} x the baseline's speed)" if ref else "") + ".",
+                  "", "| on the front | fps | x baseline | SSIM to ref | PSNR to ref | SSIM to Mitsuba | acne | "
+                  "acne without offset |", "|---|---|---|---|---|---|---|---|"]
+        for r in sorted((r for r in ok if r["pareto"]), key=lambda r: -r["x_base"]):
             sm = "—" if r.get("ssim_mitsuba") is None else f"{r['ssim_mitsuba']:.4f}"
-            lines.append(f"| {short_label(r, grid0)} | {r['fps']:.2f} | {r['fps'] / base['fps']:.2f} | "
-                         f"{r['ssim_ref']:.4f} | {sm} | {r.get('acne', float('nan')):.2e} | "
+            lines.append(f"| {short_label(r)} | {r['fps']:.2f} | {r['x_base']:.2f} | {r['ssim_ref']:.4f} | "
+                         f"{r['psnr_ref']:.1f} | {sm} | {r.get('acne', float('nan')):.2e} | "
                          f"{r.get('acne_no_offset', float('nan')):.2e} |")
         lines.append("")
     return lines
@@ -433,15 +479,16 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m harness ablate", description=__doc__.split("\n")[0])
     ap.add_argument("--scene", nargs="+", default=list(DEFAULT_SCENES))
     ap.add_argument("--grid", nargs="+", type=_grid_arg, help="grid sizes n or 'auto' (default: per scene, "
-                    "a quarter, half, once and twice its grid, and auto)")
-    ap.add_argument("--variant", nargs="+", choices=variants.NAMES, help=f"default: {' '.join(VARIANTS)}")
+                    "cbrt(N) times 1/2, 1, 2, 3, the scene file's grid, and auto)")
+    ap.add_argument("--variant", nargs="+", choices=variants.NAMES,
+                    help=f"default: {' '.join(VARIANTS)} (and cpu-ii on LLVM)")
     ap.add_argument("--max-depth", nargs="+", type=int, help=f"default: {' '.join(map(str, DEPTHS))}")
     ap.add_argument("--spp", nargs="+", type=int, help=f"samples per pixel axis (default: {' '.join(map(str, SPPS))})")
     ap.add_argument("--mode", choices=("axes", "grid"), default="axes",
                     help="axes: one knob at a time around the baseline; grid: every combination")
-    ap.add_argument("--scale", type=int, default=4, help="images at 1/scale of the scene's size (default 4)")
-    ap.add_argument("--warmup", type=int, default=1)
-    ap.add_argument("--frames", type=int, default=3)
+    ap.add_argument("--scale", type=int, default=2, help="images at 1/scale of the scene's size (default 2)")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--backend", choices=("llvm", "cuda"))
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--results", default=os.path.join(REPO, "results"))
@@ -472,9 +519,12 @@ def main(argv=None) -> int:
         for p in write_outputs(scene, rows, folder, plat, tag):
             print(f"ablate: wrote {os.path.relpath(p, args.results)}", flush=True)
     lines = [f"# Ablation summary — {plat} ({backend})", "",
-             "Each scene's Pareto front of (fps, SSIM to its reference), fastest first; 'x baseline' is the fps "
-             "over the baseline's (gpu-ii, the scene's grid, spp 1). Tables and plots beside this file hold "
-             "every configuration.", ""] + summarise(results)
+             "Each scene's Pareto front of (speed, SSIM to its reference), fastest first. 'x baseline' is the "
+             f"fps over the baseline's ({BASE_VARIANT}, grid {BASE_GRID}, spp 1), the two timed frame by frame in "
+             "turn so that load from other processes cancels out; the front is taken on it. acne: lit-facing pixels "
+             "whose shadow ray, offset as the renderer offsets it, hits the triangle it left; 'acne without "
+             "offset': the same ray from the surface itself. The tables and plots beside this file hold every "
+             "configuration.", ""] + summarise(results)
     path = os.path.join(folder, f"summary.{tag}.md")
     os.makedirs(folder, exist_ok=True)
     with open(path, "w") as f:

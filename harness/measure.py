@@ -13,7 +13,9 @@ Store. Every measured configuration becomes one JSON record,
 then ``os.replace``), holding the configuration, the protocol, the figures, the platform (CPU
 model and cores, GPU name and driver from nvidia-smi when present, Dr.Jit and Mitsuba versions)
 and the date. ``run_jobs`` skips a configuration already on disk for this platform unless
-``force=True``, so an interrupted sweep resumes where it stopped.
+``force=True``, so an interrupted sweep resumes where it stopped. Contenders whose ratio matters
+(the variants of Table VIII, CPU against GPU, gridrt against Mitsuba) are timed frame by frame
+in turn (``measure_compare``), so that load from other processes hits them alike.
 
     >>> store = RunStore("results/runs")
     >>> job = Job(frames_config("Pri_V", "gpu-ii", "llvm", grid=2, width=160, height=120),
@@ -67,27 +69,40 @@ def summary(values) -> dict:
     return {"median": statistics.median(values), "min": min(values), "max": max(values)}
 
 
-def time_frames(render: Callable[[], dict], protocol: Protocol) -> dict:
-    """Run the protocol over ``render() -> {'wall': s, 'kernel': s or None}``.
+def time_interleaved(renders: dict[str, Callable[[], dict]], protocol: Protocol) -> dict[str, dict]:
+    """The protocol over several renderers at once, frame by frame in turn.
 
-    Returns {'wall_s': summary, 'kernel_s': summary or None, 'fps', 'first_frame_s', 'frames',
-    'warmup'}; the first warm-up frame's wall time is kept apart (it holds the compilation).
+    renders: name -> ``render() -> {'wall': s, 'kernel': s or None}``. Taking turns frame by frame
+    means a burst of load from other processes slows every contender alike, so their ratios hold
+    better than those of measurements made one after the other.
+    Returns name -> {'wall_s': summary, 'kernel_s': summary or None, 'fps', 'first_frame_s',
+    'frames', 'warmup'}; the first warm-up frame's wall time (it holds the compilation) is kept
+    apart as first_frame_s.
     """
-    first = None
+    first, walls, kernels = {}, {n: [] for n in renders}, {n: [] for n in renders}
     for i in range(max(1, protocol.warmup)):
-        t = render()
-        if i == 0:
-            first = t["wall"]
-    walls, kernels = [], []
+        for name, render in renders.items():
+            t = render()
+            if i == 0:
+                first[name] = t["wall"]
     for _ in range(max(1, protocol.frames)):
-        t = render()
-        walls.append(t["wall"])
-        if t.get("kernel") is not None:
-            kernels.append(t["kernel"])
-    wall = summary(walls)
-    return {"wall_s": wall, "kernel_s": summary(kernels) if kernels else None,
-            "fps": 1.0 / wall["median"] if wall["median"] > 0 else float("inf"),
-            "first_frame_s": first, "frames": len(walls), "warmup": max(1, protocol.warmup)}
+        for name, render in renders.items():
+            t = render()
+            walls[name].append(t["wall"])
+            if t.get("kernel") is not None:
+                kernels[name].append(t["kernel"])
+    out = {}
+    for name in renders:
+        wall = summary(walls[name])
+        out[name] = {"wall_s": wall, "kernel_s": summary(kernels[name]) if kernels[name] else None,
+                     "fps": 1.0 / wall["median"] if wall["median"] > 0 else float("inf"),
+                     "first_frame_s": first[name], "frames": len(walls[name]), "warmup": max(1, protocol.warmup)}
+    return out
+
+
+def time_frames(render: Callable[[], dict], protocol: Protocol) -> dict:
+    """The protocol over one renderer (see ``time_interleaved``)."""
+    return time_interleaved({"frame": render}, protocol)["frame"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -332,11 +347,12 @@ class Job:
 
 
 def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = "measure",
-             progress: bool = True, log=None) -> list[dict]:
+             progress: bool = True, log=None, deadline: float | None = None) -> list[dict]:
     """Measure the jobs not yet in the store (all with ``force``); return every job's record, in order.
 
     A tqdm bar runs over the jobs to measure, with its estimate of the time left. A job that fails
     is reported through ``log`` and left unrecorded (so a later run retries it); its record is None.
+    deadline: a ``time.monotonic()`` after which no new job starts (the rest stay unmeasured).
     """
     from tqdm import tqdm
 
@@ -344,7 +360,11 @@ def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = 
     done = {}
     bar = tqdm(todo, desc=f"{desc} ({len(jobs) - len(todo)} already measured)", unit="cfg",
                disable=not progress or not todo, dynamic_ncols=True)
-    for job in bar:
+    for i, job in enumerate(bar):
+        if deadline is not None and time.monotonic() > deadline:
+            if log:
+                log(f"{desc}: out of time, {len(todo) - i} configurations left for the next run")
+            break
         bar.set_postfix_str(config_key(job.config)[:60])
         t0 = time.perf_counter()
         try:
@@ -357,11 +377,6 @@ def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = 
             gc.collect()
         done[id(job)] = store.save(job.config, figures, job.protocol, time.perf_counter() - t0)
     return [done.get(id(j)) or store.load(j.config) for j in jobs]
-
-
-def measured_count(jobs: list[Job], store: RunStore) -> int:
-    """How many of the jobs already have a record."""
-    return sum(store.has(j.config) for j in jobs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -391,28 +406,44 @@ def load_scene(config: dict):
 # ---------------------------------------------------------------------------------------------
 # the measurements
 # ---------------------------------------------------------------------------------------------
-def render_frames(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
-    """gridrt's frames of a configuration: (figures, the last frame (H, W, 3) float32).
+def gridrt_renderer(config: dict, variant: str | None = None):
+    """(Renderer, frame, last) for a configuration's scene and settings (variant: another one).
 
-    Figures: the ``time_frames`` figures, plus load_s, grid_s (grid build), upload_s (device
-    data), grid (its stats), device_bytes, rays (primary rays per frame), mrays (primary rays
-    per second at the median wall time), kernels (launches per frame).
+    ``frame()`` renders one frame and returns {'wall': s, 'kernel': s}; ``last['img']`` then holds
+    that frame, (H, W, 3) float32.
     """
-    from gridrt import Renderer
-    scene, load_s = load_scene(config)
-    r = Renderer(scene, config["variant"], backend=config["backend"], grid=config["grid"], spp=config["spp"])
+    from gridrt import Renderer, variants
+    scene, _ = load_scene(config)
+    variant = variant or config["variant"]
+    backend = variants.get(variant).backend or config["backend"]
+    r = Renderer(scene, variant, backend=backend, grid=config["grid"], spp=config["spp"])
     last = {}
 
     def frame():
         last["img"] = r.render()
         return {"wall": r.stats["frame_seconds"], "kernel": r.stats.get("kernel_seconds")}
 
+    return r, frame, last
+
+
+def build_figures(r) -> dict:
+    """What building a Renderer cost and made: grid_s, upload_s, grid (stats), device_bytes, ..."""
+    return {"grid_s": r.stats["grid_seconds"], "upload_s": r.stats["upload_seconds"], "grid": r.stats["grid"],
+            "device_bytes": r.stats["device_bytes"], "kernels": r.stats.get("kernels"), "backend": r.backend}
+
+
+def render_frames(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
+    """gridrt's frames of a configuration: (figures, the last frame (H, W, 3) float32).
+
+    Figures: the ``time_frames`` figures, plus load_s, grid_s (grid build), upload_s (device
+    data), grid (its stats), device_bytes, rays (primary rays per frame), mrays (primary rays
+    per second at the median wall time), kernels (launches per frame), backend.
+    """
+    _, load_s = load_scene(config)
+    r, frame, last = gridrt_renderer(config)
     figs = time_frames(frame, protocol)
     rays = config["width"] * config["height"] * config["spp"] ** 2
-    figs.update({"load_s": load_s, "grid_s": r.stats["grid_seconds"], "upload_s": r.stats["upload_seconds"],
-                 "grid": r.stats["grid"], "device_bytes": r.stats["device_bytes"], "rays": rays,
-                 "mrays": rays * figs["fps"] / 1e6, "kernels": r.stats.get("kernels"),
-                 "backend": r.backend})
+    figs.update(load_s=load_s, rays=rays, mrays=rays * figs["fps"] / 1e6, **build_figures(r))
     img = last["img"]
     del r
     return figs, img
@@ -449,23 +480,60 @@ def mitsuba_image(config: dict) -> np.ndarray:
     return m["image"]
 
 
-def measure_mitsuba(config: dict, protocol: Protocol) -> dict:
-    """Mitsuba's whitted integrator under the same protocol (wall time only: no kernel split)."""
+def mitsuba_renderer(config: dict):
+    """A frame function timing Mitsuba's whitted render of the configuration (wall time only)."""
     import drjit as dr
     m = mitsuba_reference(config)
 
     def frame():
         t0 = time.perf_counter()
-        img = m["ref"].render()  # returns a numpy copy, so the frame is complete
+        img = m["ref"].render()  # a numpy copy: the frame is complete
         dr.sync_thread()
         m["image"] = img
         return {"wall": time.perf_counter() - t0, "kernel": None}
 
-    figs = time_frames(frame, protocol)
+    return m, frame
+
+
+MITSUBA = "mitsuba"
+"""The contender name of Mitsuba's whitted integrator in a 'compare' configuration."""
+
+
+def compare_config(scene: str, contenders, backend: str, *, grid=None, width=None, height=None) -> dict:
+    """A 'compare' configuration: gridrt variants (and ``MITSUBA``) timed in turn on one scene."""
+    c = frames_config(scene, "gpu-ii", backend, grid=grid, width=width, height=height, kind="compare")
+    c["variant"] = "+".join(contenders)
+    return c
+
+
+def measure_compare(config: dict, protocol: Protocol) -> dict:
+    """Contenders (config['variant'] = 'gpu+gpu-ml+gpu-ii', 'cpu-ii+gpu-ii', 'gpu-ii+mitsuba', ...)
+    timed frame by frame in turn (``time_interleaved``) on the same scene, grid and image.
+
+    Figures: {'contenders': {name: time figures + build figures (gridrt) or convert_s (Mitsuba)},
+    'failed': {name: why} for contenders that cannot run here, 'load_s', 'rays'}.
+    """
+    from gridrt import BackendError
+    _, load_s = load_scene(config)
+    renders, built, failed = {}, {}, {}
+    for name in config["variant"].split("+"):
+        try:
+            if name == MITSUBA:
+                built[name], renders[name] = mitsuba_renderer(config)
+            else:
+                built[name], renders[name], _ = gridrt_renderer(config, name)
+        except (BackendError, ImportError) as e:  # e.g. no libLLVM for cpu-ii on a GPU machine
+            failed[name] = f"{type(e).__name__}: {e}"
+    if not renders:
+        raise RuntimeError(f"no contender could run: {failed}")
+    timed = time_interleaved(renders, protocol)
     rays = config["width"] * config["height"] * config["spp"] ** 2
-    figs.update({"convert_s": m["convert_s"], "rays": rays, "mrays": rays * figs["fps"] / 1e6,
-                 "mitsuba_variant": m["ref"].variant})
-    return figs
+    for name, figs in timed.items():
+        b = built[name]
+        figs.update({"convert_s": b["convert_s"], "mitsuba_variant": b["ref"].variant} if name == MITSUBA
+                    else build_figures(b), mrays=rays * figs["fps"] / 1e6)
+    del built
+    return {"contenders": timed, "failed": failed, "load_s": load_s, "rays": rays}
 
 
 def measure_quality(config: dict, protocol: Protocol) -> dict:

@@ -12,6 +12,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullLocator  # noqa: E402
 
 
 def _save(fig, path: str) -> str:
@@ -39,6 +40,7 @@ def fps_vs_grid(panels: dict[str, dict[str, list[tuple[float, float | None]]]], 
     rows = max(1, math.ceil(len(names) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False)
     for ax, name in zip(axes.flat, names):
+        ticks = sorted({x for pts in panels[name].values() for x, _ in pts})
         for label, pts in panels[name].items():
             norm = normalised(pts)
             if not norm:
@@ -48,6 +50,9 @@ def fps_vs_grid(panels: dict[str, dict[str, list[tuple[float, float | None]]]], 
             ax.plot(xs, ys, marker="o" if ours else ".", linestyle="-" if ours else "--",
                     linewidth=2.2 if ours else 1.1, label=label, zorder=3 if ours else 2)
         ax.set_xscale("log")
+        ax.xaxis.set_major_locator(FixedLocator(ticks))
+        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_locator(NullLocator())
         ax.set_title(name, fontsize=10)
         ax.set_xlabel("grid n (n x n x n)", fontsize=8)
         ax.set_ylabel("fps / best fps", fontsize=8)

@@ -1,7 +1,7 @@
 """`python -m harness tables`: the paper's Tables II-IV and VII-XII regenerated beside its numbers.
 
     python -m harness tables [--profile tiny|default|full] [--backend llvm|cuda] [--force]
-                             [--scenes Pri_I Dragon ...] [--results DIR]
+                             [--scenes Pri_I Dragon ...] [--results DIR] [--tables-only] [--max-seconds S]
 
 Measures what the profile asks for (``harness.measure``: records under DIR/runs/<platform>/,
 already measured configurations skipped unless --force), then writes, from the records,
@@ -35,9 +35,9 @@ import time
 from dataclasses import dataclass, field
 
 from . import paper
-from .measure import (REPO, Job, Protocol, RunStore, frames_config, grid_label, measure_frames, measure_hits,
-                      measure_mitsuba, measure_quality, platform_name, platform_slug, platforms, run_jobs,
-                      scaled_size, scene_settings)
+from .measure import (MITSUBA, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
+                      measure_compare, measure_frames, measure_hits, measure_quality, platform_name, platform_slug,
+                      platforms, run_jobs, scaled_size, scene_settings)
 
 PRI = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V")
 BIG = ("Dragon", "Buddha", "Alexandra")
@@ -63,9 +63,9 @@ def paper_sweeps() -> dict[str, tuple[int, ...]]:
 class Profile:
     """What one `tables` run measures.
 
-    scale: image sizes are the paper's divided by this (timing tables); quality_scale likewise for
-    the comparisons with Mitsuba and Embree; sweeps: scene -> grid sizes (gpu-ii); xii: scenes of
-    Table XII; quality_scenes x quality_variants: the image-quality grid; intersectors: those
+    scale: image sizes are the paper's divided by this (timing tables, Mitsuba's frames, the hits
+    against Embree); quality_scale likewise for the image comparisons with Mitsuba; sweeps:
+    scene -> grid sizes (gpu-ii); xii: scenes of Table XII; quality_scenes x quality_variants: the image-quality grid; intersectors: those
     compared with Embree.
     """
     name: str
@@ -90,10 +90,11 @@ class Profile:
                                    quality_scenes=tuple(s for s in self.quality_scenes if s in keep))
 
     def describe(self) -> str:
-        return (f"profile `{self.name}`: timing images at 1/{self.scale} of the paper's size per axis"
-                f"{' (the paper`s own)' if self.scale == 1 else ''}, {self.protocol.warmup} warm-up + "
-                f"{self.protocol.frames} timed frames, fps = 1 / median wall time per frame; image and hit "
-                f"comparisons at 1/{self.quality_scale}. {self.summary}").strip()
+        own = " (the paper's own)" if self.scale == 1 else ""
+        return (f"profile `{self.name}`: timing images at 1/{self.scale} of the paper's size per axis{own}, "
+                f"{self.protocol.warmup} warm-up + "
+                f"{self.protocol.frames} timed frames, fps = 1 / median wall time per frame; the image comparisons "
+                f"with Mitsuba at 1/{self.quality_scale}. {self.summary}").strip()
 
 
 def _profiles() -> dict[str, Profile]:
@@ -102,10 +103,10 @@ def _profiles() -> dict[str, Profile]:
     return {
         "tiny": Profile("tiny", 8, Protocol(1, 2), {"Pri_I": (1, 2)}, (), ("Pri_I",), ("gpu-ii",), 8, ("moller",),
                         summary="One scene (Pri_I), two grid sizes: a smoke test of the whole pipeline."),
-        "default": Profile("default", 4, Protocol(2, 5), sweeps, XII_SCENES, PAPER_SCENES, variants.NAMES, 4,
-                           INTERSECTORS, summary="The paper's full grid sweeps, at reduced resolution and "
-                           "with fewer frames than `full`."),
-        "full": Profile("full", 1, Protocol(3, 10), sweeps, XII_SCENES, PAPER_SCENES, variants.NAMES, 2,
+        "default": Profile("default", 2, Protocol(2, 10), sweeps, XII_SCENES, PAPER_SCENES, variants.NAMES, 4,
+                           INTERSECTORS, summary="The paper's full grid sweeps, at half the paper's resolution "
+                           "and with fewer frames than `full`."),
+        "full": Profile("full", 1, Protocol(3, 20), sweeps, XII_SCENES, PAPER_SCENES, variants.NAMES, 2,
                         INTERSECTORS, summary="The paper's sweeps at the paper's resolutions."),
     }
 
@@ -126,15 +127,18 @@ def quality_cfg(p: Profile, scene: str, variant: str, backend: str) -> dict:
     return frames_config(scene, variant, backend, width=w, height=h, kind="quality")
 
 
-def mitsuba_cfg(p: Profile, scene: str, backend: str) -> dict:
-    w, h = scaled_size(scene, p.quality_scale)
-    s = scene_settings(scene)
-    return {"kind": "mitsuba", "scene": scene, "variant": "whitted", "backend": backend, "width": w, "height": h,
-            "spp": s["spp"], "max_depth": s["max_depth"]}
+def compare_cfg(p: Profile, scene: str, contenders, backend: str, grid) -> dict:
+    w, h = scaled_size(scene, p.scale)
+    return compare_config(scene, contenders, backend, grid=grid, width=w, height=h)
+
+
+def speed_grid(p: Profile, scene: str, backend: str, store: RunStore):
+    """The grid gridrt races Mitsuba at: the best of the scene's sweep, else the scene file's."""
+    return best_grid(p, scene, backend, store)[0] or scene_settings(scene)["grid"]
 
 
 def hits_cfg(p: Profile, scene: str, intersector: str, backend: str) -> dict:
-    w, h = scaled_size(scene, p.quality_scale)
+    w, h = scaled_size(scene, p.scale)
     return {"kind": "hits", "scene": scene, "intersector": intersector, "precision": "fp32", "backend": backend,
             "grid": scene_settings(scene)["grid"], "width": w, "height": h}
 
@@ -158,45 +162,55 @@ def best_grid(p: Profile, scene: str, backend: str, store: RunStore) -> tuple[in
     return best
 
 
+def viii_cfg(p: Profile, scene: str, backend: str, store: RunStore) -> dict:
+    g = best_grid(p, scene, backend, store)[0] or paper.scene(scene)["grid"]
+    return compare_cfg(p, scene, VIII_VARIANTS, backend, g)
+
+
+def xii_cfg(p: Profile, scene: str, grid: int, backend: str) -> dict:
+    return compare_cfg(p, scene, ("cpu-ii", "gpu-ii"), backend, grid)
+
+
 def variant_jobs(p: Profile, backend: str, store: RunStore) -> list[Job]:
-    """Table VIII's three variants at each Pri scene's best grid; Table XII's cpu-ii and gpu-ii."""
-    jobs = []
-    for scene in PRI:
-        if scene not in p.sweeps:
-            continue
-        g = best_grid(p, scene, backend, store)[0] or paper.scene(scene)["grid"]
-        jobs += [Job(frames_cfg(p, scene, v, backend, g), measure_frames, p.protocol) for v in VIII_VARIANTS]
-    for row in paper.table("XII"):
-        if row["scene"] in p.xii:
-            jobs += [Job(frames_cfg(p, row["scene"], v, backend, row["grid"]), measure_frames, p.protocol)
-                     for v in ("cpu-ii", "gpu-ii")]
+    """Table VIII's three variants in turn at each Pri scene's best grid; Table XII's cpu-ii and
+    gpu-ii in turn."""
+    jobs = [Job(viii_cfg(p, s, backend, store), measure_compare, p.protocol) for s in PRI if s in p.sweeps]
+    jobs += [Job(xii_cfg(p, r["scene"], r["grid"], backend), measure_compare, p.protocol)
+             for r in paper.table("XII") if r["scene"] in p.xii]
     return jobs
 
 
-def reference_jobs(p: Profile, backend: str) -> list[Job]:
-    """Per scene: Mitsuba's frames, each variant's frames and image against Mitsuba's, and the hits
-    of each intersector against Embree's (scene by scene, so a scene loads once)."""
+def reference_jobs(p: Profile, backend: str, store: RunStore) -> list[Job]:
+    """Per scene: gpu-ii's frames at the scene's grid, gpu-ii and Mitsuba in turn at the best grid,
+    the hits of each intersector against Embree's (all at the timing size), and each variant's
+    image against Mitsuba's at the quality size (scene by scene, so that a scene loads once)."""
     jobs = []
     for scene in p.quality_scenes:
-        jobs.append(Job(mitsuba_cfg(p, scene, backend), measure_mitsuba, p.protocol))
-        jobs += [Job(quality_cfg(p, scene, v, backend), measure_quality, p.protocol) for v in p.quality_variants]
+        grid = scene_settings(scene)["grid"]
+        jobs.append(Job(frames_cfg(p, scene, "gpu-ii", backend, grid), measure_frames, p.protocol))
+        jobs.append(Job(compare_cfg(p, scene, ("gpu-ii", MITSUBA), backend, speed_grid(p, scene, backend, store)),
+                        measure_compare, p.protocol))
         jobs += [Job(hits_cfg(p, scene, i, backend), measure_hits, p.protocol) for i in p.intersectors]
+        jobs += [Job(quality_cfg(p, scene, v, backend), measure_quality, p.protocol) for v in p.quality_variants]
     return jobs
 
 
 def measure_all(p: Profile, backend: str, store: RunStore, force: bool = False, progress: bool = True,
-                log=print) -> int:
-    """Run every job of the profile not yet measured (all with ``force``); returns how many ran."""
+                log=print, deadline: float | None = None) -> int:
+    """Run every job of the profile not yet measured (all with ``force``); returns how many ran.
+
+    deadline: a ``time.monotonic()`` after which no new configuration starts (a later run goes on).
+    """
     ran = 0
     phases = [("grid sweeps", lambda: sweep_jobs(p, backend)),
               ("variants", lambda: variant_jobs(p, backend, store)),  # needs the sweeps' best grids
-              ("references", lambda: reference_jobs(p, backend))]
+              ("references", lambda: reference_jobs(p, backend, store))]
     seen = set()
     for name, make in phases:
         jobs = [j for j in make() if store.path(j.config) not in seen]
         seen.update(store.path(j.config) for j in jobs)
         before = {store.path(j.config): _mtime(store.path(j.config)) for j in jobs}
-        run_jobs(jobs, store, force=force, desc=name, progress=progress, log=log)
+        run_jobs(jobs, store, force=force, desc=name, progress=progress, log=log, deadline=deadline)
         ran += sum(_mtime(path) != before[path] for path in before)
     return ran
 
@@ -284,6 +298,12 @@ def _fps(store: RunStore, cfg: dict):
     return None if f is None else f["fps"]
 
 
+def _contenders(store: RunStore, cfg: dict) -> dict:
+    """name -> fps of a 'compare' record ({} when not measured)."""
+    f = store.figures(cfg)
+    return {} if f is None else {n: c["fps"] for n, c in f["contenders"].items()}
+
+
 def _res_note(p: Profile, scenes, scale=None) -> str:
     scale = scale or p.scale
     sizes = {}
@@ -352,7 +372,8 @@ def table_viii(p, store, plat, backend) -> Table:
     for r in paper.table("VIII"):
         s = r["scene"]
         g = best_grid(p, s, backend, store)[0] if s in p.sweeps else None
-        fps = {v: (_fps(store, frames_cfg(p, s, v, backend, g)) if g is not None else None) for v in VIII_VARIANTS}
+        fps = _contenders(store, viii_cfg(p, s, backend, store)) if g is not None else {}
+        fps = {v: fps.get(v) for v in VIII_VARIANTS}
         row = [s, r["optimal_grid"], g]
         for v in VIII_VARIANTS:
             row += [r[names[v]], fps[v]]
@@ -361,7 +382,8 @@ def table_viii(p, store, plat, backend) -> Table:
         rows.append(row)
     t = paper.load()["text"]
     notes = _header(p, plat, backend) + [
-        "Each variant at the scene's best grid as we measured it (Table VII's sweep). gpu: global-memory "
+        "Each variant at the scene's best grid as we measured it (Table VII's sweep), the three timed frame by "
+        "frame in turn (so ours_rt_gpu_ii_fps is a new measurement, not Table VII's). gpu: global-memory "
         "gathers, opaque constants; gpu-ml: textures and literal constants; gpu-ii: gpu-ml with the Möller-"
         "Trumbore test. " + _res_note(p, PRI),
         f"The paper's text: gpu-ml {t['ml_vs_gpu_speedup']}x gpu, gpu-ii {t['ii_vs_ml_speedup']}x gpu-ml."]
@@ -402,16 +424,21 @@ def table_xii(p, store, plat, backend) -> Table:
     rows = []
     for r in paper.table("XII"):
         s, g = r["scene"], r["grid"]
-        cpu = _fps(store, frames_cfg(p, s, "cpu-ii", backend, g)) if s in p.xii else None
-        gpu = _fps(store, frames_cfg(p, s, "gpu-ii", backend, g)) if s in p.xii else None
+        fps = _contenders(store, xii_cfg(p, s, g, backend)) if s in p.xii else {}
+        cpu, gpu = fps.get("cpu-ii"), fps.get("gpu-ii")
         rows.append([s, g, r["cpu_fps"], cpu, r["gpu_fps"], gpu, r["acceleration"], _ratio(gpu, cpu)])
     notes = _header(p, plat, backend) + [
-        "CPU = RT(CPU-ii) (variant cpu-ii, always on the LLVM backend); GPU = RT(GPU-ii) (variant gpu-ii); "
-        "acceleration = GPU fps / CPU fps. Paper: GTX260 PC. " + _res_note(p, XII_SCENES)]
+        "CPU = RT(CPU-ii) (variant cpu-ii: gathers, literals, Möller-Trumbore, always on the LLVM backend); "
+        "GPU = RT(GPU-ii) (variant gpu-ii: textures, literals, Möller-Trumbore); "
+        "acceleration = GPU fps / CPU fps; the two are timed frame by frame in turn. Paper: GTX260 PC. "
+        + _res_note(p, XII_SCENES)]
     if backend == "llvm":
         notes.append("**This machine has no GPU: the 'GPU' column is gpu-ii on the LLVM backend too**, so both "
-                     "columns run on the same CPU and the acceleration only shows the noise between two "
-                     "measurements of nearly the same kernel.")
+                     "columns run on the same CPU; they differ only in storage (cpu-ii gathers, gpu-ii reads "
+                     "textures, which Dr.Jit emulates on a CPU), so the 'acceleration' is that of gathers over "
+                     "emulated textures, inverted. Besides, two identical renderers in one process drift apart "
+                     "on LLVM: three identical gpu-ii renderers of Dist_I timed in turn ran at 28.5, 37.3 and "
+                     "29.5 fps whatever the order of the turns, so read LLVM ratios within about 0.7-1.3 as equal.")
     return Table(f"table_XII.{plat_key(store.slug, backend)}",
                  f"Table XII: RT(CPU-ii) against RT(GPU-ii) — ours on {plat} ({backend})", cols, rows, notes)
 
@@ -437,7 +464,8 @@ def table_best_grid(p, store, plat, backend) -> Table:
         "that would exceed 32 cells per triangle (flat scenes such as the Pri floors); "
         "auto_over_best = fps(auto) / fps(best), above 1 when auto beats every swept size."]
     return Table(f"best_grid.{plat_key(store.slug, backend)}",
-                 f"Best grid size against cbrt(N)..3 cbrt(N) and 'auto' — ours on {plat} ({backend})", cols, rows, notes)
+                 f"Best grid size against cbrt(N)..3 cbrt(N) and 'auto' — ours on {plat} ({backend})",
+                 cols, rows, notes)
 
 
 def table_quality(p, store, plat, backend) -> Table:
@@ -472,31 +500,38 @@ def table_hits(p, store, plat, backend) -> Table:
                                   [f["rays"], f["hit_agree"], f["tri_agree"], f["dt_median"], f["dt_max"],
                                    f["mrays"], f["embree_mrays"], _ratio(f["mrays"], f["embree_mrays"])]))
     notes = _header(p, plat, backend) + [
-        "Closest hits of each scene's primary rays (pixel centres) through gridrt (fp32, the scene's grid) and Embree (robust mode). hit_agree: fraction with the same "
-        "hit/miss; tri_agree: same triangle among rays both hit; dt: |dt|/t on those. Mrays/s: median call, numpy "
+        "Closest hits of each scene's primary rays (pixel centres) through gridrt (fp32, the scene's grid) "
+        "and Embree (robust mode). hit_agree: fraction with the same hit/miss; tri_agree: same triangle among "
+        "rays both hit; dt: |dt|/t on those. Mrays/s: median call, numpy "
         "rays in and hits out; Embree (embreex) traces on one thread, gridrt on all cores of its backend. "
-        + _res_note(p, p.quality_scenes, p.quality_scale)]
+        + _res_note(p, p.quality_scenes)]
     return Table(f"hits.{plat_key(store.slug, backend)}",
                  f"Hit agreement with Embree — ours on {plat} ({backend})", cols, rows, notes)
 
 
 def table_speed(p, store, plat, backend) -> Table:
-    cols = ["scene", "size", "gridrt_fps", "mitsuba_fps", "gridrt_over_mitsuba", "gridrt_mrays", "embree_mrays",
-            "gridrt_over_embree"]
+    cols = ["scene", "size", "scene_grid", "gridrt_fps_scene_grid", "race_grid", "gridrt_fps", "mitsuba_fps",
+            "gridrt_over_mitsuba", "gridrt_mrays", "embree_mrays", "gridrt_over_embree"]
     rows = []
     for s in p.quality_scenes:
-        q = store.figures(quality_cfg(p, s, "gpu-ii", backend))
-        m = store.figures(mitsuba_cfg(p, s, backend))
+        g0 = scene_settings(s)["grid"]
+        g = speed_grid(p, s, backend, store)
+        race = _contenders(store, compare_cfg(p, s, ("gpu-ii", MITSUBA), backend, g))
         h = store.figures(hits_cfg(p, s, "moller", backend)) if "moller" in p.intersectors else None
-        cfg = mitsuba_cfg(p, s, backend)
-        rows.append([s, f"{cfg['width']}x{cfg['height']}", q and q["fps"], m and m["fps"],
-                     _ratio(q and q["fps"], m and m["fps"]), h and h["mrays"], h and h["embree_mrays"],
-                     _ratio(h and h["mrays"], h and h["embree_mrays"])])
+        w, ht = scaled_size(s, p.scale)
+        rows.append([s, f"{w}x{ht}", grid_label(g0), _fps(store, frames_cfg(p, s, "gpu-ii", backend, g0)),
+                     grid_label(g), race.get("gpu-ii"), race.get(MITSUBA),
+                     _ratio(race.get("gpu-ii"), race.get(MITSUBA)),
+                     h and h["mrays"], h and h["embree_mrays"], _ratio(h and h["mrays"], h and h["embree_mrays"])])
     notes = _header(p, plat, backend) + [
-        "Whole frames: gridrt gpu-ii against Mitsuba 3's whitted integrator (harness/mitsuba_ref.py) on the "
-        "same scene, image size, spp and max_depth, same protocol (Mitsuba's wall time includes its "
-        "film development and copy out). Primary hits: gridrt's moller intersector against Embree "
-        "(robust, one thread), numpy in and out."]
+        "Whole frames: gridrt gpu-ii against Mitsuba 3's whitted integrator (harness/mitsuba_ref.py) on the same "
+        "scene, image size, spp and max_depth, timed frame by frame in turn (Mitsuba's wall time includes its film "
+        "development and the copy out), gridrt at race_grid: the best grid of our sweep where the scene has one, "
+        "else the scene file's. gridrt_fps_scene_grid: gpu-ii at the scene file's grid (the paper's best), "
+        "measured on its own.",
+        "Primary hits at the scene file's grid: gridrt's moller intersector (HitQuery.run, which traces its Dr.Jit "
+        "program anew at every call) against Embree (robust, one thread), numpy in and out. "
+        + _res_note(p, p.quality_scenes)]
     return Table(f"speed.{plat_key(store.slug, backend)}",
                  f"Speed against Mitsuba and Embree — ours on {plat} ({backend})", cols, rows, notes)
 
@@ -505,21 +540,26 @@ def table_runs(store, backend, p: Profile) -> Table:
     cols = ["kind", "scene", "variant", "backend", "grid", "resolution", "size", "fps", "wall_ms_median",
             "wall_ms_min", "wall_ms_max", "kernel_ms_median", "kernel_ms_min", "kernel_ms_max", "first_frame_s",
             "load_s", "grid_s", "upload_s", "frames", "date"]
+    ms = lambda d, key: None if not d else d[key] * 1e3  # noqa: E731
     rows = []
-    for kind in ("frames", "quality", "mitsuba"):
+    for kind in ("frames", "compare", "quality"):
         for rec in store.records(kind):
-            c, f = rec["config"], rec["figures"]
-            if c.get("backend") not in (backend, "llvm"):
+            c, figs = rec["config"], rec["figures"]
+            if c.get("backend") != backend:
                 continue
-            k = f.get("kernel_s") or {}
-            ms = lambda d, key: None if not d else d[key] * 1e3  # noqa: E731
-            rows.append([kind, c["scene"], c.get("variant"), c.get("backend"), grid_label(c.get("grid", "")),
-                         "x".join(map(str, f.get("grid", {}).get("resolution", []))) or None,
-                         f"{c['width']}x{c['height']}", f["fps"], ms(f["wall_s"], "median"), ms(f["wall_s"], "min"),
-                         ms(f["wall_s"], "max"), ms(k, "median"), ms(k, "min"), ms(k, "max"), f.get("first_frame_s"),
-                         f.get("load_s"), f.get("grid_s"), f.get("upload_s"), f.get("frames"), rec["date"]])
-    return Table(f"runs.{plat_key(store.slug, backend)}", f"Every frame record on {store.slug}", cols, rows,
-                 [f"Wall: launch to synchronised frame; kernel: sum of the frame's dr.kernel_history times. {p.describe()}"])
+            entries = figs["contenders"].items() if kind == "compare" else [(c["variant"], figs)]
+            for name, f in entries:
+                k = f.get("kernel_s") or {}
+                rows.append([kind, c["scene"], name, f.get("backend", c["backend"]) if name != MITSUBA else "mitsuba",
+                             grid_label(c.get("grid", "")),
+                             "x".join(map(str, f.get("grid", {}).get("resolution", []))) or None,
+                             f"{c['width']}x{c['height']}", f["fps"], ms(f["wall_s"], "median"), ms(f["wall_s"], "min"),
+                             ms(f["wall_s"], "max"), ms(k, "median"), ms(k, "min"), ms(k, "max"),
+                             f.get("first_frame_s"), f.get("load_s", figs.get("load_s")), f.get("grid_s"),
+                             f.get("upload_s"), f.get("frames"), rec["date"]])
+    return Table(f"runs.{plat_key(store.slug, backend)}", f"Every frame record on {store.slug} ({backend})", cols,
+                 rows, ["Wall: launch to synchronised frame; kernel: the sum of the frame's dr.kernel_history times "
+                        f"(none for Mitsuba). {p.describe()}"])
 
 
 def plat_key(slug: str, backend: str) -> str:
@@ -551,7 +591,8 @@ def plot_fps_vs_grid(p, store, plat, backend, folder) -> str | None:
     if not panels:
         return None
     return fps_vs_grid(panels, os.path.join(folder, f"fps_vs_grid.{plat_key(store.slug, backend)}.png"),
-                       f"fps against grid size, each curve over its best — ours on {plat} ({backend}, 1/{p.scale} size)")
+                       f"fps against grid size, each curve over its best — ours on {plat} "
+                       f"({backend}, 1/{p.scale} size)")
 
 
 def variant_front(p, store, backend) -> list[dict]:
@@ -620,9 +661,10 @@ def write_all(p: Profile, results: str) -> list[str]:
             if path:
                 written.append(path)
                 index.append(f"- plot: [{os.path.basename(path)}](../plots/{os.path.basename(path)})")
-    with open(os.path.join(tables_dir, "index.md"), "w") as f:
+    index_path = os.path.join(tables_dir, f"index.{p.name}.md")
+    with open(index_path, "w") as f:
         f.write("\n".join(index) + "\n")
-    written.append(os.path.join(tables_dir, "index.md"))
+    written.append(index_path)
     return written
 
 
@@ -633,6 +675,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--force", action="store_true", help="re-measure configurations already on disk")
     ap.add_argument("--scenes", nargs="+", help="measure only these scenes (tables still list every paper row)")
     ap.add_argument("--results", default=os.path.join(REPO, "results"), help="results folder (default: results/)")
+    ap.add_argument("--max-seconds", type=float, help="start no new measurement after this many seconds, "
+                    "then write the tables of what is measured (the next run goes on from there)")
+    ap.add_argument("--tables-only", action="store_true",
+                    help="measure nothing: write the tables and plots from the records already there")
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -653,8 +699,10 @@ def main(argv=None) -> int:
     store = RunStore(os.path.join(args.results, "runs"), platform_slug())
     print(f"tables: {p.describe()}\nplatform {platform_name()} -> {store.folder}; backend {backend}", flush=True)
     t0 = time.perf_counter()
-    ran = measure_all(p, backend, store, force=args.force, progress=not args.no_progress,
-                      log=lambda m: print(f"tables: failed: {m}", file=sys.stderr, flush=True))
+    deadline = None if args.max_seconds is None else time.monotonic() + args.max_seconds
+    ran = 0 if args.tables_only else measure_all(
+        p, backend, store, force=args.force, progress=not args.no_progress, deadline=deadline,
+        log=lambda m: print(f"tables: {m}", file=sys.stderr, flush=True))
     t1 = time.perf_counter()
     written = write_all(p, args.results)
     t2 = time.perf_counter()

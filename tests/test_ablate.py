@@ -36,9 +36,11 @@ def test_axes_configurations_vary_one_knob_around_the_baseline():
     assert axes.count("base") == 1 and axes.count("reference") == 1
     knobs = {(c["grid"], c["variant"], c["max_depth"], c["spp"]) for c in configs}
     assert len(knobs) == len(configs)  # the baseline is not repeated along each axis
-    assert knobs == {(2, "gpu-ii", 5, 1), (1, "gpu-ii", 5, 1), (4, "gpu-ii", 5, 1), (2, "fp16", 5, 1),
-                     (2, "gpu-ii", 1, 1), (2, "gpu-ii", 5, 3), (2, "fp64", 5, 3)}
-    assert (ref["variant"], ref["spp"], ref["max_depth"], ref["grid"]) == ("fp64", 3, 5, 2)
+    assert knobs == {("auto", "gpu-ii", 5, 1), (1, "gpu-ii", 5, 1), (2, "gpu-ii", 5, 1), (4, "gpu-ii", 5, 1),
+                     ("auto", "fp16", 5, 1), ("auto", "gpu-ii", 1, 1), ("auto", "gpu-ii", 5, 3),
+                     ("auto", "fp64", 5, 3)}
+    assert (ref["variant"], ref["spp"], ref["max_depth"], ref["grid"]) == ("fp64", 3, 5, "auto")
+    assert all(c["base_grid"] == "auto" and (c["ref_spp"], c["ref_depth"]) == (3, 5) for c in configs)
     grid_mode, _ = ablate.configurations("Pri_V", [1, 2], ["gpu-ii", "fp16"], [1, 5], [1], "llvm", 40, 30, "grid")
     assert len(grid_mode) == 2 * 2 * 2 + 1
 
@@ -55,10 +57,13 @@ def tiny(tmp_path_factory):
 
 def test_tiny_sweep_records_speed_and_accuracy(tiny):
     _, _, rows = tiny
-    assert [(r["axis"], r["variant"], r["max_depth"]) for r in rows] == [
-        ("base", "gpu-ii", 5), ("variant", "fp16", 5), ("max_depth", "gpu-ii", 1), ("reference", "fp64", 5)]
+    assert [(r["axis"], r["variant"], r["grid"], r["max_depth"]) for r in rows] == [
+        ("base", "gpu-ii", "auto", 5), ("grid", "gpu-ii", 2, 5), ("variant", "fp16", "auto", 5),
+        ("max_depth", "gpu-ii", "auto", 1), ("reference", "fp64", "auto", 5)]
+    assert rows[0]["x_base"] == 1.0
     for r in rows:
-        assert r["fps"] > 0 and r["wall_ms"] > 0
+        assert r["fps"] > 0 and r["wall_ms"] > 0 and r["fps_base"] > 0
+        assert r["x_base"] == pytest.approx(r["fps"] / r["fps_base"])
         assert 0 < r["ssim_ref"] <= 1 and 0 < r["ssim_mitsuba"] <= 1
         for k in ("hit_disagree", "tri_disagree", "acne", "acne_no_offset", "shadow_mismatch"):
             assert 0 <= r[k] <= 1, k
@@ -66,7 +71,7 @@ def test_tiny_sweep_records_speed_and_accuracy(tiny):
     assert ref["ssim_ref"] == 1.0 and math.isinf(ref["psnr_ref"])
     assert ref["shadow_mismatch"] == 0.0
     assert rows[0]["ssim_mitsuba"] > 0.99  # gpu-ii renders what Mitsuba renders
-    front = ablate.pareto_front([(r["fps"], r["ssim_ref"]) for r in rows])
+    front = ablate.pareto_front([(r["x_base"], r["ssim_ref"]) for r in rows])
     assert [r["pareto"] for r in rows] == [i in front for i in range(len(rows))]
 
 

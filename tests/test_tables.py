@@ -52,7 +52,7 @@ def test_every_expected_file_exists(results, tag):
     for plot in ("fps_vs_grid", "speed_accuracy"):
         with open(os.path.join(results, "plots", f"{plot}.{tag}.png"), "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
-    assert os.path.isfile(os.path.join(results, "tables", "index.md"))
+    assert os.path.isfile(os.path.join(results, "tables", "index.tiny.md"))
 
 
 def _assert_paper_columns(rows, key, paper_rows, columns, prefix="paper_"):
@@ -97,7 +97,7 @@ def test_ours_where_measured_and_blank_elsewhere(results, tag):
 def test_records_follow_the_protocol(results):
     store = measure.RunStore(os.path.join(results, "runs"))
     frames = store.records("frames")
-    assert len(frames) == 5  # two grids and auto, then gpu and gpu-ml at the best
+    assert len(frames) == 3  # two grids and auto
     for rec in frames:
         f = rec["figures"]
         assert f["wall_s"]["min"] <= f["wall_s"]["median"] <= f["wall_s"]["max"]
@@ -107,6 +107,11 @@ def test_records_follow_the_protocol(results):
         assert {"load_s", "grid_s", "upload_s"} <= set(f)
         assert {"cpu", "cores", "gpus", "drjit", "mitsuba"} <= set(rec["platform"])
         assert rec["key"] == measure.config_key(rec["config"]) and rec["date"]
+    compares = {r["config"]["variant"]: r["figures"]["contenders"] for r in store.records("compare")}
+    assert set(compares) == {"gpu+gpu-ml+gpu-ii", "gpu-ii+mitsuba"}  # Table VIII, and the race with Mitsuba
+    for contenders in compares.values():
+        for f in contenders.values():
+            assert f["fps"] == pytest.approx(1.0 / f["wall_s"]["median"]) and f["frames"] >= 1
     assert not [n for n in os.listdir(store.folder) if n.startswith(".tmp-")]
 
 
@@ -130,7 +135,7 @@ def test_force_measures_again(results, backend, tmp_path, monkeypatch):
         calls.append(config["kind"])
         return {"fps": 1.0}
 
-    for name in ("measure_frames", "measure_quality", "measure_mitsuba", "measure_hits"):
+    for name in ("measure_frames", "measure_quality", "measure_compare", "measure_hits"):
         monkeypatch.setattr(tables, name, fake)
     n = len(os.listdir(store.folder))
     assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) == 0 and not calls
@@ -141,11 +146,20 @@ def test_force_measures_again(results, backend, tmp_path, monkeypatch):
 
 def test_cli_passes_force_and_scenes(monkeypatch, tmp_path):
     seen = {}
-    monkeypatch.setattr(tables, "measure_all", lambda p, b, s, force, progress, log: seen.update(p=p, force=force) or 0)
+    monkeypatch.setattr(tables, "measure_all",
+                        lambda p, b, s, force, progress, log, deadline: seen.update(p=p, force=force) or 0)
     monkeypatch.setattr(tables, "write_all", lambda p, results: [])
     assert tables.main(["--profile", "default", "--force", "--scenes", "Dragon", "--results", str(tmp_path)]) == 0
     assert seen["force"] is True and list(seen["p"].sweeps) == ["Dragon"] and seen["p"].xii == ()
     assert tables.main(["--scenes", "Nonsense", "--results", str(tmp_path)]) == 2
+
+
+def test_run_jobs_stops_at_its_deadline(tmp_path):
+    store = measure.RunStore(str(tmp_path), "test-platform")
+    jobs = [measure.Job({"kind": "unit", "n": i}, lambda c, p: {"v": c["n"]}) for i in range(2)]
+    notes = []
+    assert measure.run_jobs(jobs, store, progress=False, deadline=0.0, log=notes.append) == [None, None]
+    assert "2 configurations left" in notes[0]
 
 
 def test_run_jobs_skips_what_is_stored(tmp_path):
