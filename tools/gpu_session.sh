@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Every GPU measurement of the project in one call (the GPU machine is lent briefly):
 #   source .whl/install.sh .whl && bash tools/gpu_session.sh "$OUT"
-# Writes logs and raw results under OUT; tools/gpu_collect.sh (here) files them into results/.
+# Everything lands in OUT/gpu.tar.gz (the device tool returns few files): logs, raw JSON, the
+# images of each variant, and results/ as the harness wrote it there. Unpack it here with
+#   tar -xzf gpu.tar.gz -C /tmp/gpu && cp -r /tmp/gpu/results/runs/* results/runs/ &&
+#   python -m harness tables --tables-only
 set -u
 out=${1:?usage: gpu_session.sh OUTDIR}
-mkdir -p "$out"
+work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
-deadline=$(( $(date +%s) + ${GPU_SECONDS:-540} ))   # stay inside one call of the device tool
+deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first)
   local name=$1 secs=$2; shift 2
   local left=$(( deadline - $(date +%s) ))
@@ -14,19 +17,21 @@ step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes fi
   [ "$secs" -le 5 ] && { echo "== $name skipped (no time left)"; return; }
   echo "== $name"
   local t0=$(date +%s)
-  timeout "$secs" "$@" > "$out/$name.log" 2>&1; local rc=$?
-  echo "   rc=$rc $(( $(date +%s) - t0 )) s"; tail -n 40 "$out/$name.log"
+  timeout "$secs" "$@" > "$work/$name.log" 2>&1; local rc=$?
+  echo "   rc=$rc $(( $(date +%s) - t0 )) s"; tail -n 30 "$work/$name.log"
 }
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$out/gpu.txt"; cat "$out/gpu.txt"
-nproc > "$out/cpus.txt"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$work/gpu.txt"
+nproc > "$work/cpus.txt"
 # in order of what matters most
-step variants 60 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml --frames 20 --save "$out/img"
-step bench 120 python3 -m harness bench --backend cuda --json "$out/bench.json"
-step hits 60 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --json "$out/hits.json"
-step grid_device 40 python3 benchmarks/bench_grid_device.py --backend cuda
-step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$out/validation"
-for s in Bunny tree_glass; do
-  step "images-$s" 30 python3 benchmarks/bench_variants.py --scene scenes/$s.toml --frames 2 --save "$out/img"
+step variants 60 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml --frames 20 --save "$work/img"
+step bench 150 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
+step hits 50 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --json "$work/hits.json"
+step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
+for s in Bunny tree_glass Alexandra; do
+  step "images-$s" 30 python3 benchmarks/bench_variants.py --scene scenes/$s.toml --frames 2 --save "$work/img"
 done
-step tables 200 python3 -m harness tables --backend cuda --results "$out/results"
+step validate 100 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
+step tables 200 python3 -m harness tables --backend cuda --max-seconds 150 --no-progress
+cp -r results "$work/results"
+tar -czf "$out/gpu.tar.gz" -C "$work" .
 echo "== done"
