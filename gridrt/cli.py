@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from . import variants
@@ -30,8 +31,15 @@ def _positive(text: str) -> int:
     return v
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: the message and where to find the usage, exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gridrt", description="Uniform-grid Whitted ray tracer (Cioli et al. 2011) in Dr.Jit")
+    p = _Parser(prog="gridrt", description="Uniform-grid Whitted ray tracer (Cioli et al. 2011) in Dr.Jit")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene file to PNG (sRGB) or EXR (linear)")
     r.add_argument("scene", help="scene file (.toml)")
@@ -60,6 +68,14 @@ def _render(args) -> int:
     scene = load_scene(args.scene, **overrides)
     if not args.output.lower().endswith((".png", ".exr", ".hdr", ".jpg", ".jpeg", ".tif", ".tiff")):
         raise ValueError(f"output {args.output!r}: use a .png (sRGB) or .exr (linear) name")
+    # Fail before rendering, not after, when the image cannot be written.
+    out_dir = os.path.dirname(os.path.abspath(args.output))
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as e:
+        raise OSError(f"cannot write {args.output!r}: {e.strerror} ({e.filename})") from None
+    if not os.access(out_dir, os.W_OK):
+        raise OSError(f"cannot write {args.output!r}: directory {out_dir!r} is not writable")
     r = Renderer(scene, args.variant, backend=args.backend, grid=args.grid, spp=args.spp)
     walls, kernels = [], []
     for _ in range(args.frames):
@@ -95,7 +111,10 @@ def main(argv=None) -> int:
     from .grid import GridError
     from .scene import SceneError
 
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as e:  # --help (0), or a usage error already printed on one line (2)
+        return e.code if isinstance(e.code, int) else 2
     try:
         return _render(args) if args.command == "render" else _info(args)
     except (SceneError, GridError, BackendError, ValueError, OSError) as e:

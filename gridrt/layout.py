@@ -68,11 +68,33 @@ def _material_table(scene: Scene) -> np.ndarray:
     return np.asarray(rows, np.float64).reshape(-1, 4)
 
 
-def _records(scene: Scene, grid: Grid) -> dict[str, np.ndarray]:
-    """Host-side record arrays shared by both storages, each (N, 4) or (N,) as noted."""
+def check_storable(scene: Scene, store_dtype) -> None:
+    """ValueError when the scene's vertices overflow the storage precision (half: |x| > 65504).
+
+    Converting them anyway would store inf, and every ray would silently miss those triangles.
+    """
+    limit = float(np.finfo(store_dtype).max)
+    used = scene.vertices[np.unique(scene.faces)]
+    reach = float(np.abs(used).max())
+    if reach > limit:
+        name = np.dtype(store_dtype).name
+        raise ValueError(f"vertex coordinates reach {reach:.6g}, beyond the {limit:g} that {name} storage "
+                         "can hold; use precision fp32 or fp64, or move the scene nearer the origin")
+
+
+def _records(scene: Scene, grid: Grid, store_dtype) -> dict[str, np.ndarray]:
+    """Host-side record arrays shared by both storages, each (N, 4) or (N,) as noted.
+
+    A triangle whose stored corners span zero area (exactly, as decided in double precision on the
+    values the device will see) is stored as NaN, which every intersector rejects: rounding in
+    their arithmetic would otherwise let rays passing near a collinear triangle hit it.
+    """
     v = scene.vertices.astype(np.float64)
     tri = np.zeros((len(scene.faces), 3, 4))
-    tri[:, :, :3] = v[scene.faces]
+    tri[:, :, :3] = v[scene.faces].astype(store_dtype).astype(np.float64)
+    corners = tri[:, :, :3]
+    flat = ~np.any(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]) != 0, axis=1)
+    tri[flat, :, :3] = np.nan
     out = {"triangles": tri.reshape(-1, 4)}                     # (3F, 4): v0 | v1 | v2
     if scene.normals is not None:
         nrm = np.zeros((len(scene.faces), 3, 4))
@@ -93,7 +115,8 @@ class GatherStorage:
     def __init__(self, scene: Scene, grid: Grid, types: Types):
         self.t = t = types
         m = t.m
-        rec = _records(scene, grid)
+        check_storable(scene, _np_dtype(t.StoreFloat))
+        rec = _records(scene, grid, _np_dtype(t.StoreFloat))
         self.dev = {}
         self.dev['tri'] = t.StoreFloat(rec["triangles"].reshape(-1).astype(_np_dtype(t.StoreFloat)))
         self.dev['nrm'] = (t.StoreFloat(rec["normals"].reshape(-1).astype(_np_dtype(t.StoreFloat)))
@@ -138,7 +161,8 @@ class TextureStorage:
     def __init__(self, scene: Scene, grid: Grid, types: Types, use_accel: bool = True):
         self.t = t = types
         self.use_accel = use_accel
-        rec = _records(scene, grid)
+        check_storable(scene, _np_dtype(t.StoreFloat))
+        rec = _records(scene, grid, _np_dtype(t.StoreFloat))
         self.dev = {}
         self._bytes = {}
         store = _np_dtype(t.StoreFloat)

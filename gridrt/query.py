@@ -27,9 +27,37 @@ class Hits:
     count: np.ndarray | None = None
 
 
+_MAX_LANES = 2**32 - 1
+"""Dr.Jit arrays hold fewer than 2^32 entries."""
+
+
+def _array(value, name):
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as e:  # ragged nested lists, say
+        raise ValueError(f"{name} must be an (R, 3) array of numbers: {e}") from None
+
+
+def _number(value, name) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
+def _max_hits(value, rays: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"max_hits must be an integer >= 1, got {value!r}")
+    if value < 1:
+        raise ValueError(f"max_hits must be >= 1, got {value}")
+    if rays * int(value) > _MAX_LANES:
+        raise ValueError(f"max_hits={value} for {rays:,} rays needs {rays * int(value):,} hit slots, more than "
+                         f"the {_MAX_LANES:,} a Dr.Jit array holds; trace fewer rays per call or lower max_hits")
+    return int(value)
+
+
 def _as_rays(origins, directions):
-    o = np.asarray(origins)
-    d = np.asarray(directions)
+    o = _array(origins, "origins")
+    d = _array(directions, "directions")
     for name, a in (("origins", o), ("directions", d)):
         if a.ndim != 2 or a.shape[1] != 3:
             raise ValueError(f"{name} must have shape (R, 3), got {a.shape}")
@@ -37,6 +65,8 @@ def _as_rays(origins, directions):
             raise ValueError(f"{name} must be numbers, got dtype {a.dtype}")
     if o.shape != d.shape:
         raise ValueError(f"origins {o.shape} and directions {d.shape} must have the same shape")
+    if len(o) > _MAX_LANES:
+        raise ValueError(f"{len(o):,} rays are more than the {_MAX_LANES:,} one call can trace; split them")
     return o, d
 
 
@@ -47,14 +77,21 @@ def _geometry(scene_or_vf):
         v, f = scene_or_vf
     except (TypeError, ValueError):
         raise ValueError("intersect() needs a gridrt.Scene or a (vertices, faces) pair") from None
-    v = np.asarray(v)
-    f = np.asarray(f)
+    v = _array(v, "vertices")
+    f = _array(f, "faces")
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
         raise ValueError(f"vertices must be (V, 3) and faces (F, 3) with F > 0, got {v.shape} and {f.shape}")
+    if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
+        raise ValueError(f"vertices must be numbers, got dtype {v.dtype}")
     if not np.issubdtype(f.dtype, np.integer) or f.min() < 0 or f.max() >= len(v):
         raise ValueError("faces must be integer indices into vertices")
     if not np.all(np.isfinite(v)):
         raise ValueError("vertices must be finite")
+    # Geometry is stored in single precision (half or double only as the variant says): a
+    # coordinate beyond float32's range would silently become inf.
+    if np.abs(v).max(initial=0) > np.finfo(np.float32).max:
+        raise ValueError(f"vertex coordinates must lie within float32 range (|x| <= 3.4e38), "
+                         f"got up to {float(np.abs(v).max()):.3g}")
     return v, f, None
 
 
@@ -70,6 +107,8 @@ class HitQuery:
 
         v, f, scene = _geometry(scene_or_vf)
         isect.check_name(intersector)
+        if not isinstance(storage, str) or storage not in STORAGES:
+            raise ValueError(f"unknown storage {storage!r}; choose one of {', '.join(STORAGES)}")
         self.backend = _backend.resolve(backend)
         self.types = Types.of(_backend.array_module(self.backend), precision)
         self.precision = precision
@@ -87,13 +126,16 @@ class HitQuery:
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
         o, d = _as_rays(origins, directions)
-        tmin = float(tmin)
-        tmax = float(tmax)
+        tmin = _number(tmin, "tmin")
+        tmax = _number(tmax, "tmax")
         n = len(o)
+        if mode == "all":
+            max_hits = _max_hits(max_hits, n)
         if n == 0:
-            empty = np.zeros(0)
-            return Hits(empty.astype(bool), empty.astype(np.float32), empty.astype(np.int32),
-                        empty.astype(np.float32), empty.astype(np.float32))
+            shape = (0, max_hits) if mode == "all" else (0,)
+            return Hits(np.zeros(0, bool), np.zeros(shape, np.float32), np.zeros(shape, np.int32),
+                        np.zeros(shape, np.float32), np.zeros(shape, np.float32),
+                        np.zeros(0, np.int32) if mode == "all" else None)
         t = self.types
         npf = np.float64 if self.precision == "fp64" else np.float32
         with np.errstate(all="ignore"):
@@ -111,12 +153,10 @@ class HitQuery:
             hit = self.traverser.occluded(O, D, tmin, tmax, ok).numpy()
             return Hits(hit, np.full(n, np.inf, np.float32), np.full(n, -1, np.int32),
                         np.zeros(n, np.float32), np.zeros(n, np.float32))
-        return self._all(O, D, tmin, tmax, ok, n, int(max_hits))
+        return self._all(O, D, tmin, tmax, ok, n, max_hits)
 
     def _all(self, O, D, tmin, tmax, ok, n, max_hits):
         import drjit as dr
-        if max_hits < 1:
-            raise ValueError(f"max_hits must be >= 1, got {max_hits}")
         t, m = self.types, self.types.m
         capacity = max_hits
         while True:

@@ -29,15 +29,24 @@ class Renderer:
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
                  spp=None, freeze=True):
+        if not isinstance(scene, Scene):
+            raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
         self.variant = _variants.get(variant)
         if self.variant.backend and backend and backend != self.variant.backend:
             raise _backend.BackendError(f"variant {self.variant.name!r} runs on {self.variant.backend} only, "
                                         f"not {backend!r}")
         self.backend = _backend.resolve(self.variant.backend or backend)
-        self.spp = int(scene.spp if spp is None else spp)
-        if self.spp < 1:
-            raise ValueError(f"spp must be >= 1, got {spp!r}")
+        spp = scene.spp if spp is None else spp
+        if isinstance(spp, (bool, np.bool_)) or not isinstance(spp, (int, np.integer)) or spp < 1:
+            raise ValueError(f"spp (samples per pixel axis) must be an integer >= 1, got {spp!r}")
+        self.spp = int(spp)
+        rays = scene.camera.width * scene.camera.height * self.spp ** 2
+        if rays > 2**32 - 1:
+            # Dr.Jit arrays hold fewer than 2^32 entries; it would fail deep inside a kernel launch.
+            raise ValueError(f"{scene.camera.width}x{scene.camera.height} pixels at spp {self.spp} "
+                             f"({self.spp ** 2} samples each) are {rays:,} rays per frame, more than the "
+                             f"{2**32 - 1:,} one launch can hold; lower the resolution or spp")
         m = _backend.array_module(self.backend)
         self.types = Types.of(m, self.variant.precision)
         t0 = time.perf_counter()

@@ -30,6 +30,26 @@ class SceneError(ValueError):
         super().__init__(where + message)
 
 
+def _array(value, what: str, source) -> np.ndarray:
+    """np.asarray, with a SceneError naming the field for input numpy cannot make an array of."""
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as e:
+        raise SceneError(f"{what} must be an array of numbers: {e}", source) from None
+
+
+def _ids(value, nf: int, what: str, source) -> np.ndarray:
+    """(F,) int32 from one id or one id per face."""
+    a = _array(value, what, source)
+    if not np.issubdtype(a.dtype, np.integer):
+        raise SceneError(f"{what} must be integers, got dtype {a.dtype}", source)
+    if a.ndim > 1 or (a.ndim == 1 and a.shape[0] not in (1, nf)):
+        raise SceneError(f"{what} must be one id or one per face ({nf},), got shape {a.shape}", source)
+    if a.size and (a.min() < np.iinfo(np.int32).min or a.max() > np.iinfo(np.int32).max):
+        raise SceneError(f"{what} must fit 32-bit integers", source)
+    return np.ascontiguousarray(np.broadcast_to(a, (nf,)), np.int32)
+
+
 def _vec3(value, what: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)
@@ -198,8 +218,8 @@ class Scene:
     degenerate_faces: int = 0
 
     def __post_init__(self):
-        v = np.asarray(self.vertices)
-        f = np.asarray(self.faces)
+        v = _array(self.vertices, "vertices", self.source)
+        f = _array(self.faces, "faces", self.source)
         if v.ndim != 2 or v.shape[1] != 3:
             raise SceneError(f"vertices must have shape (V, 3), got {v.shape}", self.source)
         if f.ndim != 2 or f.shape[1] != 3:
@@ -208,8 +228,8 @@ class Scene:
             raise SceneError("the scene has no triangles", self.source)
         if not np.issubdtype(f.dtype, np.integer):
             raise SceneError(f"faces must be integers, got dtype {f.dtype}", self.source)
-        if not np.issubdtype(v.dtype, np.number):
-            raise SceneError(f"vertices must be numbers, got dtype {v.dtype}", self.source)
+        if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
+            raise SceneError(f"vertices must be real numbers, got dtype {v.dtype}", self.source)
         self.vertices = np.ascontiguousarray(v, np.float32)
         if not np.all(np.isfinite(self.vertices)):
             bad = int(np.argwhere(~np.isfinite(self.vertices).all(axis=1))[0, 0])
@@ -220,16 +240,25 @@ class Scene:
         nf = len(self.faces)
         if not self.materials:
             raise SceneError("the scene has no materials", self.source)
-        self.material_ids = np.ascontiguousarray(np.broadcast_to(np.asarray(self.material_ids), (nf,)), np.int32)
+        # A wrong object here would otherwise fail much later, deep inside the renderer.
+        for what, items, kind in (("materials", self.materials, Material), ("lights", self.lights, Light)):
+            if isinstance(items, (str, bytes)) or not all(isinstance(x, kind) for x in items):
+                raise SceneError(f"{what} must be a list of gridrt.{kind.__name__}, got {items!r}", self.source)
+        if not isinstance(self.camera, Camera):
+            raise SceneError(f"camera must be a gridrt.Camera, got {self.camera!r}", self.source)
+        self.material_ids = _ids(self.material_ids, nf, "material_ids", self.source)
         if self.material_ids.min() < 0 or self.material_ids.max() >= len(self.materials):
             raise SceneError("material_ids must index materials", self.source)
         if self.object_ids is None:
             self.object_ids = np.zeros(nf, np.int32)
-        self.object_ids = np.ascontiguousarray(np.broadcast_to(np.asarray(self.object_ids), (nf,)), np.int32)
+        self.object_ids = _ids(self.object_ids, nf, "object_ids", self.source)
         if not self.object_names:
             self.object_names = [f"object{i}" for i in range(int(self.object_ids.max()) + 1)]
         if self.normals is not None:
-            n = np.asarray(self.normals, np.float32)
+            n = _array(self.normals, "normals", self.source)
+            if not (np.issubdtype(n.dtype, np.floating) or np.issubdtype(n.dtype, np.integer)):
+                raise SceneError(f"normals must be real numbers, got dtype {n.dtype}", self.source)
+            n = n.astype(np.float32)
             if n.shape != self.vertices.shape:
                 raise SceneError(f"normals must have the shape of vertices {self.vertices.shape}, got {n.shape}", self.source)
             if not np.all(np.isfinite(n)):

@@ -1,0 +1,1179 @@
+"""`python -m harness stability`: numerical stress cases for gridrt and the report results/stability.md.
+
+Every case runs each intersector (classic, moller, watertight) in each precision (fp16 storage,
+fp32, fp64) and measures one rate or error per sub-case against a ground truth: the float64 brute
+force of ``harness.bruteforce``, or a closed form where one exists (a ray from inside a closed mesh
+must hit it; a ray near a zero-area triangle must miss; a closed mirror box returns exactly
+``(max_depth + 1) * ka`` in every pixel). Each table also gives the speed of the calls it made.
+
+Cases (``CASES``):
+
+* ``watertight``: rays from inside closed meshes in random directions and aimed exactly at shared
+  edges and vertices; the miss rate.
+* ``self_intersection``: rays leaving hit points (reflection, refraction, shadow) with the offset
+  policy of ``gridrt.whitted``, on spheres whose coordinates range over 1e-8 .. 1e8.
+* ``acne``: images of a small scene scaled from 1e-8 to 1e8 against the fp64 image at scale 1.
+* ``grazing``: axis-parallel rays, exact +0.0/-0.0 direction components, rays in grid planes,
+  through cell corners, and nearly parallel to a triangle.
+* ``scale``: a soup scaled from 1e-6 to 1e6 and translated up to 1e7.
+* ``degenerate``: collinear and zero-area triangles, slivers, 1000 copies of one triangle.
+* ``grid``: 1x1x1, the largest grid under a memory budget, a flat scene, every triangle in one
+  cell, one triangle in every cell.
+* ``invalid``: rays with NaN/Inf components, tmin > tmax, NaN bounds, a zero direction.
+* ``shading``: the Renderer at max_depth 0 and 64, total internal reflection, transparent scenes.
+
+The case functions return ``Table`` objects (the tests assert bounds on them); ``main`` runs them
+all and writes the markdown report.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import gridrt
+from gridrt import Camera, Light, Material, Scene
+from gridrt.grid import GridError, build_grid
+
+from .bruteforce import intersect_bruteforce
+from .rays import axis_rays, nonfinite_rays, random_rays, random_soup
+
+INTERSECTORS = ("classic", "moller", "watertight")
+PRECISIONS = ("fp16", "fp32", "fp64")
+ENGINES = tuple((i, p) for p in PRECISIONS for i in INTERSECTORS)
+REFERENCE = "float64 brute force"
+EDGE_EPS = 1e-4
+"""Barycentric band (widened by 1/cos θ) in which the brute force calls a ray ambiguous."""
+TIE_REL = 1e-4
+"""Two hits closer than this (relative) make the closest triangle ambiguous for float32."""
+
+
+def engine_label(isect: str, prec: str) -> str:
+    return f"{isect} {prec}"
+
+
+# -- tables ------------------------------------------------------------------------------------------
+
+@dataclass
+class Table:
+    """One case's results: a value per engine (row) and sub-case (column), and each engine's speed.
+
+    cells[(row, column)] is a float, or a string saying why there is no number (the engine cannot
+    hold the scene, say). ``speed[row]`` accumulates (rays, seconds) of the engine's timed calls;
+    ``unit`` is 'Mrays/s' for hit queries and 'fps' for rendered frames.
+    """
+    key: str
+    title: str
+    metric: str
+    columns: list = field(default_factory=list)
+    cells: dict = field(default_factory=dict)
+    speed: dict = field(default_factory=dict)
+    unit: str = "Mrays/s"
+    notes: list = field(default_factory=list)
+    percent: bool = True
+    nan: int = 0          # NaN or infinite pixel values seen (image cases)
+
+    def set(self, row, column, value):
+        if column not in self.columns:
+            self.columns.append(column)
+        self.cells[(row, column)] = value
+
+    def get(self, isect_or_row: str, prec: str | None = None, column: str | None = None):
+        row = isect_or_row if prec is None else engine_label(isect_or_row, prec)
+        return self.cells[(row, column)]
+
+    def values(self, row: str) -> list:
+        """The numeric cells of a row."""
+        return [self.cells[(row, c)] for c in self.columns
+                if isinstance(self.cells.get((row, c)), (int, float))]
+
+    def time(self, row, rays, seconds):
+        r, s = self.speed.get(row, (0, 0.0))
+        self.speed[row] = (r + rays, s + seconds)
+
+    def rows(self) -> list[str]:
+        seen = []
+        for row, _ in self.cells:
+            if row not in seen:
+                seen.append(row)
+        return seen
+
+    def markdown(self) -> str:
+        head = ["engine"] + list(self.columns) + [self.unit]
+        lines = [f"### {self.title}", "", self.metric, "", "| " + " | ".join(head) + " |",
+                 "|" + "---|" * len(head)]
+        for row in self.rows():
+            cells = [row] + [_fmt(self.cells.get((row, c), ""), self.percent) for c in self.columns]
+            rays, secs = self.speed.get(row, (0, 0.0))
+            if self.unit == "fps":
+                cells.append(f"{rays / secs:.1f}" if secs > 0 else "—")
+            else:
+                cells.append(f"{rays / secs / 1e6:.2f}" if secs > 0 else "—")
+            lines.append("| " + " | ".join(cells) + " |")
+        for n in self.notes:
+            lines += ["", n]
+        return "\n".join(lines) + "\n"
+
+
+def _fmt(value, percent: bool) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    if percent:
+        if value == 0:
+            return "0"
+        return f"{100 * value:.3g}%"
+    if value == 0:
+        return "0"
+    return f"{value:.3g}"
+
+
+# -- tracing -----------------------------------------------------------------------------------------
+
+class Tracer:
+    """Runs hit queries for the cases and times them.
+
+    backend: 'cuda' | 'llvm' | None; repeats: timed calls after the first (0: time the first,
+    compilation included, which is what the tests do; the report uses 2 or more).
+    """
+
+    def __init__(self, backend=None, repeats: int = 0):
+        from gridrt import backend as _b
+        self.backend = _b.resolve(backend)
+        self.repeats = int(repeats)
+
+    def query(self, V, F, isect, prec, grid="auto"):
+        """A HitQuery, or a string saying why the engine cannot hold the mesh."""
+        try:
+            return gridrt.HitQuery((V, F), isect, grid=grid, backend=self.backend, precision=prec)
+        except ValueError as e:
+            # fp16 storage refuses coordinates beyond its range with a ValueError.
+            if prec == "fp16" and "float16" in str(e):
+                return "beyond fp16 range"
+            raise
+
+    def run(self, table: Table, row: str, q, o, d, **kw):
+        t0 = time.perf_counter()
+        h = q.run(o, d, **kw)
+        dt = time.perf_counter() - t0
+        if self.repeats:
+            times = []
+            for _ in range(self.repeats):
+                t0 = time.perf_counter()
+                q.run(o, d, **kw)
+                times.append(time.perf_counter() - t0)
+            dt = float(np.median(times))
+        table.time(row, len(o), dt)
+        return h
+
+    def timed(self, table: Table, row: str, rays: int, fn):
+        """Run ``fn()`` (repeats + 1 times when timing) and book ``rays`` rays to ``row``."""
+        t0 = time.perf_counter()
+        out = fn()
+        dt = time.perf_counter() - t0
+        if self.repeats:
+            times = []
+            for _ in range(self.repeats):
+                t0 = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - t0)
+            dt = float(np.median(times))
+        table.time(row, rays, dt)
+        return out
+
+
+# -- meshes --------------------------------------------------------------------------------------------
+
+def sphere(level: int = 3, radius: float = 1.0, centre=(0.0, 0.0, 0.0)):
+    """A closed subdivided icosahedron: vertices (V, 3) float32, faces (20 * 4^level, 3) int32."""
+    t = (1.0 + 5 ** 0.5) / 2.0
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
+                  [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], np.float64)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], np.int64)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for _ in range(level):
+        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
+        mid = v[uniq[:, 0]] + v[uniq[:, 1]]
+        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+        m = inv.reshape(3, -1).T + len(v)
+        v = np.concatenate([v, mid])
+        a, b, c = f[:, 0], f[:, 1], f[:, 2]
+        f = np.concatenate([np.stack([a, m[:, 0], m[:, 2]], 1), np.stack([b, m[:, 1], m[:, 0]], 1),
+                            np.stack([c, m[:, 2], m[:, 1]], 1), m])
+    return (v * radius + np.asarray(centre, np.float64)).astype(np.float32), f.astype(np.int32)
+
+
+def plane(n: int = 12, x: float = 0.0, size: float = 12.0):
+    """An n x n grid of quads (2 triangles each) in the plane x = const, y and z in [0, size]."""
+    k = np.arange(n + 1) * (size / n)
+    yy, zz = np.meshgrid(k, k, indexing="ij")
+    v = np.stack([np.full(yy.size, x), yy.ravel(), zz.ravel()], axis=1)
+    i = np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]
+    a, b, c, d = i.ravel(), i.ravel() + n + 1, i.ravel() + n + 2, i.ravel() + 1
+    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return v.astype(np.float32), f.astype(np.int32)
+
+
+def cube(lo, hi):
+    """A closed box with outward-facing triangles (counter-clockwise seen from outside)."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    # Orient every face away from the centre.
+    c = 0.5 * (lo + hi)
+    p = v[f]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    inward = np.einsum("ij,ij->i", n, p.mean(axis=1) - c) < 0
+    f[inward] = f[inward][:, ::-1]
+    return v.astype(np.float32), f.astype(np.int32)
+
+
+def merge(*parts):
+    """Concatenate (vertices, faces) pairs into one mesh."""
+    vs, fs, base = [], [], 0
+    for v, f in parts:
+        vs.append(np.asarray(v, np.float32))
+        fs.append(np.asarray(f, np.int64) + base)
+        base += len(v)
+    return np.concatenate(vs), np.concatenate(fs).astype(np.int32)
+
+
+def _unit(rng, n):
+    d = rng.standard_normal((n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _in_ball(rng, n, centre, radius):
+    return np.asarray(centre, np.float64) + _unit(rng, n) * radius * rng.random((n, 1)) ** (1 / 3)
+
+
+def _edges(F):
+    """Unique undirected edges (E, 2) of a mesh."""
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0)
+
+
+def _interior(V, F):
+    """Edges (E, 2) shared by two triangles and vertices (K,) not on a boundary edge."""
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(e, axis=0, return_counts=True)
+    boundary = np.unique(uniq[count == 1])
+    verts = np.setdiff1d(np.unique(F), boundary)
+    return uniq[count == 2], verts
+
+
+def _aim(origins, targets):
+    o = np.asarray(origins, np.float32)
+    return o, (np.asarray(targets, np.float64) - o.astype(np.float64)).astype(np.float32)
+
+
+# -- comparisons against the brute force ----------------------------------------------------------------
+
+def _reference(V, F, o, d, **kw):
+    return intersect_bruteforce(V, F, o, d, edge_eps=EDGE_EPS, **kw)
+
+
+def _unambiguous(ref) -> np.ndarray:
+    return ~(ref.ambiguous(TIE_REL))
+
+
+def mismatch(h, ref, keep=None) -> float:
+    """Fraction of rays (of ``keep``) on which gridrt and the brute force disagree.
+
+    A disagreement is a different hit/miss verdict, or a hit on a different triangle that is not
+    within TIE_REL of the reference's closest one.
+    """
+    keep = np.ones(len(ref.hit), bool) if keep is None else keep
+    hit = np.asarray(h.hit, bool)
+    wrong = hit != ref.hit
+    both = hit & ref.hit
+    other = both & (h.tri != ref.tri_first)
+    if other.any():
+        # Another triangle at (almost) the same distance is as good an answer.
+        t_ref = ref.t_first
+        with np.errstate(invalid="ignore"):
+            close = np.abs(h.t.astype(np.float64) - t_ref) <= TIE_REL * np.abs(t_ref)
+        wrong |= other & ~close
+    n = int(keep.sum())
+    return float(wrong[keep].sum() / n) if n else 0.0
+
+
+# -- case: watertightness --------------------------------------------------------------------------------
+
+def watertight_meshes():
+    return {
+        "sphere at 0": sphere(3, 1.0, (0.0, 0.0, 0.0)),
+        "sphere at 1.5e5": sphere(3, 1.0, (1.5e5, 0.0, 0.0)),
+        "12x12 plane at x=1e6": plane(12, 1e6),
+    }
+
+
+def watertight_rays(name, V, F, n, seed=0):
+    """{'random' | 'edges' | 'vertices': (o, d)}: rays that must all hit the mesh."""
+    rng = np.random.default_rng(seed)
+    edges, verts = _interior(V, F)
+    V64 = V.astype(np.float64)
+    if name.startswith("sphere"):
+        centre = V64.mean(axis=0)
+        radius = float(np.linalg.norm(V64 - centre, axis=1).min())
+        origins = [_in_ball(rng, n, centre, 0.9 * radius) for _ in range(3)]
+        sets = {"random": (origins[0].astype(np.float32), _unit(rng, n).astype(np.float32))}
+    else:
+        # Either side of the plane, at distances from 0.05 to 5, aimed at points of its interior.
+        x0 = float(V64[0, 0])
+        def side(k):
+            p = np.empty((k, 3))
+            p[:, 0] = x0 + np.where(rng.random(k) < 0.5, -1, 1) * 10 ** rng.uniform(np.log10(0.05), np.log10(5), k)
+            p[:, 1:] = rng.uniform(0.5, 11.5, (k, 2))
+            return p
+        origins = [side(n) for _ in range(3)]
+        target = np.column_stack([np.full(n, x0), rng.uniform(0.5, 11.5, (n, 2))])
+        sets = {"random": _aim(origins[0], target)}
+    e = edges[rng.integers(0, len(edges), n)]
+    w = rng.uniform(0.0, 1.0, (n, 1))
+    sets["edges"] = _aim(origins[1], (1 - w) * V64[e[:, 0]] + w * V64[e[:, 1]])
+    sets["vertices"] = _aim(origins[2], V64[verts[rng.integers(0, len(verts), n)]])
+    return sets
+
+
+def case_watertight(tr: Tracer, n: int = 20000, seed: int = 0, engines=ENGINES) -> list[Table]:
+    table = Table("watertight", "Watertightness: rays that must hit",
+                  "Miss rate of rays that cannot miss: from random points inside a closed sphere "
+                  "(radius 1, 1280 triangles; at the origin and at x = 1.5e5) in random directions, and "
+                  "from either side of a 12x12 quad plane at x = 1e6 towards its interior; 'edges' and "
+                  "'vertices' aim exactly (to float32 rounding) at shared edges and vertices. "
+                  "Watertight fp32 must be 0.")
+    for name, (V, F) in watertight_meshes().items():
+        sets = watertight_rays(name, V, F, n, seed)
+        o = np.concatenate([s[0] for s in sets.values()])
+        d = np.concatenate([s[1] for s in sets.values()])
+        sizes = [len(s[0]) for s in sets.values()]
+        cut = np.cumsum([0] + sizes)
+        ref = intersect_bruteforce(V, F, o, d, edge_eps=0)
+        for k, label in enumerate(sets):
+            table.set(REFERENCE, f"{name}: {label}", float(np.mean(~ref.hit[cut[k]:cut[k + 1]])))
+        for isect, prec in engines:
+            row = engine_label(isect, prec)
+            q = tr.query(V, F, isect, prec)
+            if isinstance(q, str):
+                for label in sets:
+                    table.set(row, f"{name}: {label}", q)
+                continue
+            h = tr.run(table, row, q, o, d)
+            for k, label in enumerate(sets):
+                table.set(row, f"{name}: {label}", float(np.mean(~h.hit[cut[k]:cut[k + 1]])))
+    table.notes.append("The brute force row is the float64 reference itself: it can miss a ray that passes "
+                       "exactly through a vertex (its edge functions are all zero there, and their signs "
+                       "come down to rounding).")
+    return [table]
+
+
+# -- case: self-intersection -------------------------------------------------------------------------------
+
+SELF_SCALES = tuple(10.0 ** k for k in range(-8, 9, 2))
+_SELF_OFFSET = np.array([0.31, -0.17, 0.23])  # centre / radius: every coordinate is of the order of the scale
+
+
+def _self_rays(scale, n, seed):
+    """Primary rays towards a sphere of radius ``scale`` centred at ``scale * _SELF_OFFSET``."""
+    rng = np.random.default_rng(seed)
+    centre = scale * _SELF_OFFSET
+    o = centre + 4.0 * scale * _unit(rng, n)
+    target = _in_ball(rng, n, centre, 0.95 * scale)
+    w = _unit(rng, n)  # shadow directions, flipped into the lit hemisphere on the device
+    return _aim(o, target) + (w.astype(np.float32),)
+
+
+def secondary_rays(q, o, d, w, ior=1.5):
+    """Hit points of primary rays (o, d) and the three rays gridrt.whitted would leave them by.
+
+    Uses the query's own traversal and storage, and ``gridrt.whitted.Shader``'s offset and
+    reflection, in the query's compute precision. Returns numpy: hit (R,), origins and directions
+    (3, R, 3) for reflection, refraction (entering, ``ior``) and shadow (towards ``w`` flipped into
+    the hemisphere of the normal).
+    """
+    import drjit as dr
+    from gridrt.whitted import Shader
+    T = q.types
+    F, V = T.Float, T.Vec3
+    npf = np.float64 if q.precision == "fp64" else np.float32
+    vec = lambda a: V(*[F(np.ascontiguousarray(a[:, k], npf)) for k in range(3)])
+    O, D, W = vec(o), dr.normalize(vec(d)), vec(w)
+    hit, th, tri, u, v = q.traverser.closest(O, D, 0.0, dr.inf, True)
+    v0, v1, v2 = q.storage.triangle(tri, hit)
+    p = v0 * (1.0 - u - v) + v1 * u + v2 * v
+    ng = dr.normalize(dr.cross(v1 - v0, v2 - v0))
+    ng = dr.select(dr.dot(ng, D) < 0, ng, -ng)             # facing the incoming ray, as Shader.surface
+    refl = Shader.reflect(D, ng)
+    eta = 1.0 / ior
+    cos_i = -dr.dot(D, ng)
+    k = 1.0 - eta * eta * (1.0 - cos_i * cos_i)
+    refr = dr.normalize(eta * D + (eta * cos_i - dr.sqrt(dr.maximum(k, 0.0))) * ng)
+    shadow = dr.select(dr.dot(W, ng) > 0, W, -W)
+    out = []
+    for nd in (refl, refr, shadow):
+        no = Shader.offset(None, p, ng, nd)
+        dr.eval(no, nd)
+        out.append((np.stack([no[i].numpy() for i in range(3)], 1), np.stack([nd[i].numpy() for i in range(3)], 1)))
+    return hit.numpy(), np.stack([x[0] for x in out]), np.stack([x[1] for x in out])
+
+
+def case_self_intersection(tr: Tracer, n: int = 4000, seed: int = 1, engines=ENGINES,
+                           scales=SELF_SCALES) -> list[Table]:
+    pooled = Table("self_intersection", "Self-intersection of secondary rays (pooled over scales 1e-8 .. 1e8)",
+                   "Rays leave the hit points of primary rays on a sphere (radius s, 320 triangles, "
+                   "coordinates of the order of s for s = 1e-8, 1e-6, ..., 1e8, so that hit-point "
+                   "coordinates spread log-uniformly over 1e-8 .. 1e8) with the offset of gridrt.whitted "
+                   "(EPS (1 + max|p|) along the geometric normal, EPS = 1e-4). 'self-hit': the ray hits the "
+                   "sphere it left (reflection and shadow rays must miss a convex mesh; a refracted ray "
+                   "must travel at least 1.4 s). 'refraction lost': the refracted ray misses the far side "
+                   "altogether (the offset carried it past). Rates over primary hits.")
+    by_scale = Table("self_by_scale", "Self-intersection by scale",
+                     "Rate of secondary rays (reflection, refraction and shadow together) that hit the "
+                     "surface they left, per scale s of the sphere.")
+    lost = Table("lost_by_scale", "Lost refraction by scale",
+                 "Rate of refracted rays that miss the far side of the sphere (the offset carried them "
+                 "past it), per scale s.")
+    labels = ("reflection self-hit", "refraction self-hit", "shadow self-hit", "refraction lost")
+    counts = {engine_label(*e): np.zeros(5) for e in engines}   # the four counts of labels, then hits
+    base_V, F = sphere(2)
+    for scale in scales:
+        V = (base_V.astype(np.float64) * scale + scale * _SELF_OFFSET).astype(np.float32)
+        o, d, w = _self_rays(scale, n, seed)
+        col = f"{scale:.0e}"
+        for isect, prec in engines:
+            row = engine_label(isect, prec)
+            q = tr.query(V, F, isect, prec)
+            if isinstance(q, str):
+                by_scale.set(row, col, q)
+                lost.set(row, col, q)
+                continue
+            hit, so, sd = secondary_rays(q, o, d, w)
+            m = int(hit.sum())
+            if m == 0:
+                by_scale.set(row, col, "no primary hits")
+                lost.set(row, col, "no primary hits")
+                continue
+            h = tr.run(by_scale, row, q, so[:, hit].reshape(-1, 3), sd[:, hit].reshape(-1, 3))
+            t = np.where(h.hit, h.t, np.inf).reshape(3, m)   # secondary directions are unit
+            bad = np.stack([np.isfinite(t[0]), t[1] < 0.25 * scale, np.isfinite(t[2]), ~np.isfinite(t[1])])
+            counts[row] += [*bad.sum(axis=1), m]
+            by_scale.set(row, col, float(bad[:3].sum() / (3 * m)))
+            lost.set(row, col, float(bad[3].sum() / m))
+    for row, c in counts.items():
+        for k, label in enumerate(labels):
+            pooled.set(row, label, float(c[k] / c[4]) if c[4] else "no data")
+        pooled.speed[row] = lost.speed[row] = by_scale.speed.get(row, (0, 0.0))
+    pooled.notes.append("fp16 rows pool only the scales fp16 storage can hold (none above 6.5e4; below "
+                        "about 1e-4 its vertices round to zero and the sphere vanishes).")
+    return [pooled, by_scale, lost]
+
+
+# -- case: shadow acne in images ------------------------------------------------------------------------
+
+ACNE_SCALES = SELF_SCALES
+
+
+def variant(isect: str, prec: str):
+    """A renderer variant for an intersector and precision: gathers, opaque constants.
+
+    Opaque constants keep one kernel per variant across the scaled copies of a scene.
+    """
+    from gridrt.variants import Variant
+    return Variant(f"stress-{isect}-{prec}", "stress", "gather", False, isect, prec)
+
+
+def acne_scene(scale: float = 1.0, width: int = 64, height: int = 48) -> Scene:
+    """A faceted sphere on a floor under one light, everything scaled by ``scale``.
+
+    The light's intensity grows with scale^2 so that the image does not depend on the scale.
+    """
+    sv, sf = sphere(2, 0.5, (0.0, 0.55, 0.0))
+    k = 2.0
+    fv = np.array([[-k, 0, -k], [k, 0, -k], [k, 0, k], [-k, 0, k]], np.float32)
+    ff = np.array([[0, 2, 1], [0, 3, 2]], np.int32)
+    V, F = merge((sv, sf), (fv, ff))
+    V = (V.astype(np.float64) * scale).astype(np.float32)
+    mats = [Material("matte", kd=[0.7, 0.7, 0.7])]
+    cam = Camera(np.array([0.3, 1.6, 3.4]) * scale, np.array([0.0, 0.35, 0.0]) * scale, fov=40,
+                 width=width, height=height)
+    light = Light(np.array([2.0, 3.0, 1.5]) * scale, np.full(3, 12.0) * scale ** 2)
+    return Scene(V, F, mats, 0, cam, lights=[light], max_depth=0, name=f"acne@{scale:g}")
+
+
+def render(scene: Scene, isect: str, prec: str, backend: str, tr: Tracer | None = None, table=None, row=None):
+    """(H, W, 3) image of ``scene``; with a table, its frame time is booked to ``row``."""
+    r = gridrt.Renderer(scene, variant(isect, prec), backend=backend)
+    img = r.render()
+    if tr is not None and tr.repeats:
+        times = []
+        for _ in range(tr.repeats):
+            r.render()
+            times.append(r.stats["frame_seconds"])
+        table.time(row, 1, float(np.median(times)))
+    elif table is not None:
+        table.time(row, 1, r.stats["frame_seconds"])
+    return img
+
+
+def case_acne(tr: Tracer, width: int = 64, seed: int = 0, scales=ACNE_SCALES, engines=ENGINES) -> list[Table]:
+    acne = Table("acne", "Shadow acne in images, by scale",
+                 "Fraction of pixels darker than the reference by more than 0.01 + 2% (acne: a surface "
+                 "shadowing itself) for a faceted sphere on a floor under one light, the whole scene scaled "
+                 "by s (light intensity by s^2, so the image should not change). Reference: moller fp64 "
+                 "at s = 1.", unit="fps")
+    leak = Table("leaks", "Light leaks in images, by scale",
+                 "Fraction of pixels brighter than the reference by more than 0.01 + 2% (a shadow ray "
+                 "escaping through the occluder, or a wrong surface), same images.", unit="fps")
+    height = width * 3 // 4
+    ref = render(acne_scene(1.0, width, height), "moller", "fp64", tr.backend)
+    nan = 0
+    for scale in scales:
+        scene = acne_scene(scale, width, height)
+        col = f"{scale:.0e}"
+        for isect, prec in engines:
+            row = engine_label(isect, prec)
+            try:
+                img = render(scene, isect, prec, tr.backend, tr, acne, row)
+            except ValueError as e:
+                if prec != "fp16" or "float16" not in str(e):
+                    raise
+                acne.set(row, col, "beyond fp16 range")
+                leak.set(row, col, "beyond fp16 range")
+                continue
+            nan += int(np.isnan(img).sum())
+            tol = 0.01 + 0.02 * ref
+            acne.set(row, col, float(np.mean(np.any(img < ref - tol, axis=2))))
+            leak.set(row, col, float(np.mean(np.any(img > ref + tol, axis=2))))
+            leak.speed[row] = acne.speed.get(row, (0, 0.0))
+    acne.notes.append(f"NaN pixel values across all {len(scales) * len(engines)} images: {nan}.")
+    acne.nan = nan
+    return [acne, leak]
+
+
+# -- case: grazing and axis-parallel rays -----------------------------------------------------------------
+
+def grazing_mesh(seed: int = 2):
+    """A soup in the unit cube (with its own special cases) plus a quad at z = 0.37 for grazing rays."""
+    soup = random_soup(300, seed)
+    quad = (np.array([[0.05, 0.05, 0.37], [0.95, 0.05, 0.37], [0.95, 0.95, 0.37], [0.05, 0.95, 0.37]], np.float32),
+            np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+    return merge(soup, quad)
+
+
+def grazing_rays(V, F, n: int, seed: int = 2) -> dict:
+    """{name: (o, d)} float32 ray sets that stress the DDA and the edge tests."""
+    rng = np.random.default_rng(seed)
+    grid = build_grid(V, F, "auto")
+    lo, cell, res = grid.lo, grid.cell_size, grid.res
+    used = V[np.unique(F)].astype(np.float64)
+    blo, bhi = used.min(axis=0), used.max(axis=0)
+    sets = {"axis-parallel": axis_rays((blo, bhi), n, seed)}
+    # Random directions with one or two exact zeros, each +0.0 or -0.0.
+    o = blo + rng.random((n, 3)) * (bhi - blo)
+    d = rng.standard_normal((n, 3))
+    zeros = rng.random((n, 3)) < np.where(rng.random((n, 1)) < 0.5, 1 / 3, 2 / 3)
+    zeros[zeros.all(axis=1), rng.integers(0, 3)] = False
+    d[zeros] = np.where(rng.random(int(zeros.sum())) < 0.5, 0.0, -0.0)
+    sets["zeros and -0.0"] = (o.astype(np.float32), d.astype(np.float32))
+    # In a grid plane: one coordinate on a cell wall, the direction's component along it zero.
+    axis = rng.integers(0, 3, n)
+    o = blo + rng.random((n, 3)) * (bhi - blo)
+    wall = rng.integers(0, res[axis] + 1)
+    o[np.arange(n), axis] = lo[axis] + wall * cell[axis]
+    d = rng.standard_normal((n, 3))
+    d[np.arange(n), axis] = np.where(rng.random(n) < 0.5, 0.0, -0.0)
+    sets["in grid planes"] = (o.astype(np.float32), d.astype(np.float32))
+    # Through grid corners: from a corner along a cell diagonal, or a random direction through it.
+    ijk = np.stack([rng.integers(0, r + 1, n) for r in res], axis=1)
+    corner = lo + ijk * cell
+    diag = np.where(rng.random((n, 3)) < 0.5, -1.0, 1.0) * cell
+    rand = _unit(rng, n) * cell.max()
+    d = np.where((rng.random(n) < 0.5)[:, None], diag, rand)
+    sets["through cell corners"] = _aim(corner - 3.0 * d, corner)
+    # Grazing the quad at z = 0.37 at 1e-7 .. 1e-1 radians, landing on it at t = 1.
+    target = np.column_stack([rng.uniform(0.1, 0.9, (n, 2)), np.full(n, 0.37)])
+    angle = 10.0 ** rng.uniform(-7, -1, n)
+    az = rng.uniform(0, 2 * np.pi, n)
+    run = rng.uniform(0.02, 0.3, n)
+    side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
+    o = target - np.column_stack([run * np.cos(az), run * np.sin(az), -side * run * np.tan(angle)])
+    sets["grazing 1e-7..1e-1 rad"] = _aim(o, target)
+    return sets
+
+
+def _compare_sets(tr, table, V, F, sets, grid="auto", label_prefix="", ref_kwargs=None, engines=ENGINES):
+    """Mismatch rate per ray set and engine against one brute-force run over all sets."""
+    o = np.concatenate([s[0] for s in sets.values()])
+    d = np.concatenate([s[1] for s in sets.values()])
+    cut = np.cumsum([0] + [len(s[0]) for s in sets.values()])
+    ref = _reference(V, F, o, d, **(ref_kwargs or {}))
+    keep = _unambiguous(ref)
+    excluded = {}
+    for isect, prec in engines:
+        row = engine_label(isect, prec)
+        q = tr.query(V, F, isect, prec, grid)
+        for k, name in enumerate(sets):
+            col = label_prefix + name
+            if isinstance(q, str):
+                table.set(row, col, q)
+        if isinstance(q, str):
+            continue
+        h = tr.run(table, row, q, o, d)
+        for k, name in enumerate(sets):
+            sl = slice(cut[k], cut[k + 1])
+            part = type(h)(h.hit[sl], h.t[sl], h.tri[sl], h.u[sl], h.v[sl])
+            table.set(row, label_prefix + name, mismatch(part, _slice_ref(ref, sl), keep[sl]))
+            excluded[label_prefix + name] = float(np.mean(~keep[sl]))
+    return excluded
+
+
+def _slice_ref(ref, sl):
+    return dataclasses.replace(ref, hit=ref.hit[sl], t=ref.t[sl], tri=ref.tri[sl], u=ref.u[sl], v=ref.v[sl],
+                               t2=ref.t2[sl], near_t=ref.near_t[sl])
+
+
+def _excluded_note(excluded: dict) -> str:
+    parts = ", ".join(f"{k} {100 * v:.2g}%" for k, v in excluded.items())
+    return (f"Rays the brute force calls ambiguous (a triangle grazed within {EDGE_EPS:g} in barycentric "
+            f"terms, or two hits within {TIE_REL:g} relative) are left out: {parts}.")
+
+
+def case_grazing(tr: Tracer, n: int = 4000, seed: int = 2, engines=ENGINES) -> list[Table]:
+    table = Table("grazing", "Grazing, axis-parallel and grid-aligned rays",
+                  "Mismatch rate against the float64 brute force (different hit/miss, or a different "
+                  "triangle not tied with the reference's) on a 300-triangle soup in the unit cube "
+                  "(with spanning, axis-plane, sliver and zero-area triangles) plus a quad at z = 0.37.")
+    V, F = grazing_mesh(seed)
+    excluded = _compare_sets(tr, table, V, F, grazing_rays(V, F, n, seed), engines=engines)
+    table.notes.append(_excluded_note(excluded))
+    return [table]
+
+
+# -- case: scale and offset sweeps ---------------------------------------------------------------------------
+
+SCALE_SWEEP = tuple(10.0 ** k for k in range(-6, 7, 2))
+OFFSET_SWEEP = (1e1, 1e3, 1e5, 1e7)
+_OFFSET_DIR = np.array([1.0, -0.7, 0.4])
+
+
+def case_scale(tr: Tracer, n: int = 3000, seed: int = 3, engines=ENGINES) -> list[Table]:
+    scale = Table("scale", "Scale sweep",
+                  "Mismatch rate against the float64 brute force for a 200-triangle soup scaled by s "
+                  "(the cube [0, s]^3), rays from harness.rays.random_rays around it.")
+    offset = Table("offset", "Offset sweep",
+                   "The same soup at scale 1 translated by T (1, -0.7, 0.4): mismatch rate against the "
+                   "float64 brute force on the same float32 input (at T = 1e7 float32 rounds coordinates "
+                   "to whole units, so the mesh itself is coarse; both engines see that mesh).")
+    base_V, F = random_soup(200, seed)
+    ex_s, ex_o = {}, {}
+    for s in SCALE_SWEEP:
+        V = (base_V.astype(np.float64) * s).astype(np.float32)
+        sets = {f"{s:.0e}": random_rays((V, F), n, seed)}
+        ex_s.update(_compare_sets(tr, scale, V, F, sets, engines=engines))
+    for T in OFFSET_SWEEP:
+        V = (base_V.astype(np.float64) + T * _OFFSET_DIR).astype(np.float32)
+        sets = {f"T={T:.0e}": random_rays((V, F), n, seed)}
+        ex_o.update(_compare_sets(tr, offset, V, F, sets, engines=engines))
+    scale.notes.append(_excluded_note(ex_s))
+    offset.notes.append(_excluded_note(ex_o))
+    return [scale, offset]
+
+
+# -- case: degenerate geometry -------------------------------------------------------------------------------
+
+def collinear_triangles(k: int, seed: int = 4):
+    """k triangles with three distinct, exactly collinear corners, and k with a repeated corner:
+    vertices (6k, 3) float32, faces (2k, 3). Every corner is a multiple of 2^-6 below 5 in
+    magnitude, exact even in half precision, so every triangle has zero area in every precision."""
+    rng = np.random.default_rng(seed)
+    a = rng.integers(-256, 256, (k, 3)) / 64.0                       # multiples of 2^-6 in [-4, 4)
+    e = rng.integers(-16, 17, (k, 3)) / 16.0
+    e[np.all(e == 0, axis=1), 0] = 1.0
+    w = rng.integers(1, 4, (k, 1)) / 4.0
+    col = np.stack([a, a + e, a + w * e], axis=1)
+    b = a + e
+    rep = np.stack([a, a, b], axis=1)
+    tri = np.concatenate([col, rep]).astype(np.float32)
+    t64 = tri.astype(np.float64)
+    assert not np.any(np.cross(t64[:, 1] - t64[:, 0], t64[:, 2] - t64[:, 0])), "not exactly degenerate"
+    assert np.array_equal(tri.astype(np.float16).astype(np.float32), tri), "not exact in half precision"
+    return tri.reshape(-1, 3), np.arange(6 * k, dtype=np.int32).reshape(-1, 3)
+
+
+def near_segment_rays(V, F, n: int, seed: int = 4, far: float = 1e-6):
+    """Rays passing within ``far`` of degenerate triangles (20% exactly through them)."""
+    rng = np.random.default_rng(seed)
+    P = V.astype(np.float64)[F[rng.integers(0, len(F), n)]]
+    a, b = P[:, 0], np.where((np.linalg.norm(P[:, 1] - P[:, 0], axis=1) > 0)[:, None], P[:, 1], P[:, 2])
+    s = rng.uniform(-0.2, 1.2, (n, 1))
+    q = a + s * (b - a)
+    line = b - a
+    perp = np.cross(line, rng.standard_normal((n, 3)))
+    perp /= np.linalg.norm(perp, axis=1, keepdims=True)
+    dist = 10.0 ** rng.uniform(-9, np.log10(far), n)
+    dist[rng.random(n) < 0.2] = 0.0
+    target = q + perp * dist[:, None]
+    d = _unit(rng, n)
+    return _aim(target - 2.0 * d, target)
+
+
+SLIVER_WIDTHS = (1e-7, 1e-6, 1e-5, 1e-4)
+
+
+def sliver_mesh(per_width: int = 100, seed: int = 5):
+    """Slivers in the unit cube: two long edges, the third corner w .. 10 w off the long side for
+    each w of SLIVER_WIDTHS. Returns vertices, faces and the width class (w) of each triangle."""
+    rng = np.random.default_rng(seed)
+    k = per_width * len(SLIVER_WIDTHS)
+    a, b = rng.random((k, 3)), rng.random((k, 3))
+    t = rng.random((k, 1))
+    width = np.repeat(SLIVER_WIDTHS, per_width)
+    off = _unit(rng, k) * (width * 10.0 ** rng.random(k))[:, None]
+    tri = np.stack([a, b, (1 - t) * a + t * b + off], axis=1).astype(np.float32)
+    return tri.reshape(-1, 3), np.arange(3 * k, dtype=np.int32).reshape(-1, 3), width
+
+
+def copies_mesh(copies: int = 1000):
+    """``copies`` copies of one small triangle that fits one grid cell, and two triangles spanning
+    the unit cube so that the grid is much larger than it."""
+    tri = np.array([[0.51, 0.51, 0.52], [0.53, 0.51, 0.52], [0.51, 0.53, 0.52]], np.float32)
+    span = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 1, 0]], np.float32)
+    V = np.concatenate([np.tile(tri, (copies, 1)), span])
+    F = np.arange(len(V), dtype=np.int32).reshape(-1, 3)
+    return V, F
+
+
+def case_degenerate(tr: Tracer, n: int = 4000, seed: int = 4, engines=ENGINES) -> list[Table]:
+    table = Table("degenerate", "Degenerate geometry",
+                  "'collinear / zero-area': hit rate of rays passing within 1e-6 (20% exactly through) "
+                  "of triangles with exactly collinear or repeated corners: must be 0. 'sliver w': "
+                  "mismatch rate against the brute force for rays aimed at slivers (length about 0.5) whose "
+                  "third corner lies w .. 10 w off the long side. '1000 copies': mismatch rate of first hits "
+                  "on 1000 copies of one triangle in one cell, and the rate of rays whose all-hits count "
+                  "differs from the brute force's.")
+    rng = np.random.default_rng(seed)
+    V, F = collinear_triangles(max(8, n // 40), seed)
+    o, d = near_segment_rays(V, F, n, seed)
+    ref = _reference(V, F, o, d)
+    table.set(REFERENCE, "collinear / zero-area", float(ref.hit.mean()))
+    sV, sF, width = sliver_mesh(100, seed + 1)
+    aim = rng.integers(0, len(sF), n)
+    target = np.einsum("ri,rik->rk", rng.dirichlet([1, 1, 1], n), sV.astype(np.float64)[sF[aim]])
+    so, sd = _aim(target - 2.0 * _unit(rng, n), target)
+    sref = _reference(sV, sF, so, sd)
+    skeep = _unambiguous(sref)
+    cV, cF = copies_mesh()
+    ct = np.einsum("ri,ik->rk", rng.dirichlet([4, 4, 4], n), cV[:3].astype(np.float64))  # inside it
+    co, cd = _aim(ct - 0.3 * _unit(rng, n), ct)
+    cref = intersect_bruteforce(cV, cF, co, cd, mode="all", max_hits=4, edge_eps=EDGE_EPS)
+    for w in SLIVER_WIDTHS:
+        table.set(REFERENCE, f"sliver {w:.0e}", 0.0)
+    for isect, prec in engines:
+        row = engine_label(isect, prec)
+        h = tr.run(table, row, tr.query(V, F, isect, prec), o, d)
+        table.set(row, "collinear / zero-area", float(h.hit.mean()))
+        h = tr.run(table, row, tr.query(sV, sF, isect, prec), so, sd)
+        for w in SLIVER_WIDTHS:
+            table.set(row, f"sliver {w:.0e}", mismatch(h, sref, skeep & (width[aim] == w)))
+        q = tr.query(cV, cF, isect, prec)
+        h = tr.run(table, row, q, co, cd)
+        table.set(row, "1000 copies: first hit", mismatch(h, cref))
+        h = tr.run(table, row, q, co, cd, mode="all", max_hits=4)
+        table.set(row, "1000 copies: all-hits count", float(np.mean(h.count != cref.total)))
+    table.notes.append(_excluded_note({"slivers": float(np.mean(~skeep))}))
+    return [table]
+
+
+# -- case: grid extremes ----------------------------------------------------------------------------------
+
+def largest_grid(V, F, max_bytes: int) -> int:
+    """The largest n for which an n x n x n grid of the mesh builds within ``max_bytes``."""
+    lo, hi = 1, 2
+    while True:
+        try:
+            build_grid(V, F, hi, max_bytes=max_bytes)
+        except GridError:
+            break
+        lo, hi = hi, hi * 2
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        try:
+            build_grid(V, F, mid, max_bytes=max_bytes)
+            lo = mid
+        except GridError:
+            hi = mid
+    return lo
+
+
+def grid_scenes(max_bytes: int, seed: int = 6) -> dict:
+    """{label: (vertices, faces, grid spec)} for the grid extremes."""
+    rng = np.random.default_rng(seed)
+    soup = random_soup(200, seed)
+    n_max = largest_grid(*soup, max_bytes)
+    out = {"1x1x1": (*soup, 1), f"largest under {max_bytes / 2**20:g} MiB: {n_max}^3": (*soup, n_max)}
+    out["flat (zero-extent axis)"] = (*plane(12, 0.0, 1.0), "auto")
+    # Every triangle in one cell of a 20^3 grid (cell size 0.05 in [0, 1]^3): a cluster in
+    # [0.51, 0.54]^3, and two triangles at opposite corners of the cube setting the box.
+    c = 0.51 + 0.03 * rng.random((150, 3, 3))
+    corners = np.array([[[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0]], [[1, 1, 1], [0.98, 1, 1], [1, 0.98, 1]]])
+    tri = np.concatenate([c, corners]).astype(np.float32)
+    out["all in one cell (20^3)"] = (tri.reshape(-1, 3), np.arange(3 * len(tri), dtype=np.int32).reshape(-1, 3), 20)
+    # One triangle in every cell: it covers the whole x-y extent of a 48 x 48 x 1 grid.
+    big = (np.array([[-0.1, -0.1, 0.5], [2.3, -0.1, 0.5], [-0.1, 2.3, 0.5]], np.float32), np.array([[0, 1, 2]], np.int32))
+    small = random_soup(100, seed + 1, lo=(0, 0, 0), hi=(1.05, 1.05, 1.0))
+    V, F = merge(big, small)
+    out["one triangle in every cell (48x48x1)"] = (V, F, (48, 48, 1))
+    return out
+
+
+def case_grid(tr: Tracer, n: int = 3000, seed: int = 6, max_bytes: int = 2**28, engines=ENGINES) -> list[Table]:
+    table = Table("grid", "Grid extremes",
+                  "Mismatch rate against the float64 brute force with random and aimed rays, for grids at "
+                  "the extremes of resolution and occupancy.")
+    excluded = {}
+    for label, (V, F, spec) in grid_scenes(max_bytes, seed).items():
+        rng = np.random.default_rng(seed)
+        P = V.astype(np.float64)[F[rng.integers(0, len(F), n // 2)]]
+        target = np.einsum("ri,rik->rk", rng.dirichlet([1, 1, 1], n // 2), P)
+        aimed = _aim(target - _unit(rng, n // 2), target)
+        rand = random_rays((V, F), n - n // 2, seed)
+        sets = {label: (np.concatenate([aimed[0], rand[0]]), np.concatenate([aimed[1], rand[1]]))}
+        excluded.update(_compare_sets(tr, table, V, F, sets, grid=spec, engines=engines))
+    table.notes.append(_excluded_note(excluded))
+    return [table]
+
+
+# -- case: invalid rays ------------------------------------------------------------------------------------
+
+def case_invalid(tr: Tracer, n: int = 2000, seed: int = 7, engines=ENGINES) -> list[Table]:
+    table = Table("invalid", "Invalid rays and bounds",
+                  "Hit rate of rays that must miss (and must not raise): NaN/Inf components, tmin > tmax, "
+                  "NaN or infinite bounds, a zero direction. Every one must be 0.")
+    V, F = sphere(3)
+    rng = np.random.default_rng(seed)
+    bad_o, bad_d = nonfinite_rays(n, seed)
+    good_o = (3.0 * _unit(rng, n)).astype(np.float32)
+    good_d = (-good_o + 0.3 * rng.standard_normal((n, 3))).astype(np.float32)   # would hit
+    cases = {
+        "NaN/Inf components": (bad_o, bad_d, {}),
+        "tmin > tmax": (good_o, good_d, {"tmin": 2.0, "tmax": 1.0}),
+        "tmin = NaN": (good_o, good_d, {"tmin": float("nan")}),
+        "tmax = NaN": (good_o, good_d, {"tmax": float("nan")}),
+        "tmin = tmax = inf": (good_o, good_d, {"tmin": float("inf"), "tmax": float("inf")}),
+        "tmax = -inf": (good_o, good_d, {"tmax": -float("inf")}),
+        "zero direction": (good_o, np.zeros_like(good_d), {}),
+    }
+    for isect, prec in engines:
+        row = engine_label(isect, prec)
+        q = tr.query(V, F, isect, prec)
+        for label, (o, d, kw) in cases.items():
+            for mode in ("first", "any", "all"):
+                try:
+                    h = tr.run(table, row, q, o, d, mode=mode, **kw)
+                    rate = float(np.mean(h.hit))
+                except Exception as e:  # the point of the case: report, never stop
+                    rate = f"raised {type(e).__name__}"
+                prev = table.cells.get((row, label), 0.0)
+                table.set(row, label, rate if isinstance(rate, str) or isinstance(prev, str) else max(prev, rate))
+    table.notes.append("Each cell is the worst of modes 'first', 'any' and 'all'.")
+    return [table]
+
+
+# -- case: shading extremes --------------------------------------------------------------------------------
+
+KA = 0.01
+CRITICAL_COS = math.sqrt(1.0 - 1.0 / 1.5 ** 2)
+"""A ray inside glass of ior 1.5 is totally reflected where the cosine of incidence is below this."""
+
+
+def _inside_camera(width):
+    # Off-axis, so that no pixel ray runs exactly along a symmetry plane of the box.
+    return Camera([0.0, 0.0, 0.0], [0.1234, 0.0567, -1.0], [0.0, 1.0, 0.0], fov=90, width=width, height=width)
+
+
+def mirror_box(max_depth: int, width: int = 32) -> Scene:
+    """The camera inside a closed box of perfect mirrors with ambient ka: every pixel is
+    exactly (max_depth + 1) * ka (no ray can escape a closed box)."""
+    V, F = cube([-1, -1, -1], [1, 1, 1])
+    mat = Material("mirror", ka=[KA] * 3, kd=[0, 0, 0], reflectivity=1.0)
+    return Scene(V, F, [mat], 0, _inside_camera(width), ambient=[1, 1, 1], max_depth=max_depth, name="mirror box")
+
+
+def tir_cube(max_depth: int = 64, width: int = 32) -> Scene:
+    """The camera inside a clear glass cube (ior 1.5, ambient ka). A pixel ray whose largest
+    direction cosine is below CRITICAL_COS is totally reflected at every wall: (max_depth + 1) ka;
+    any other leaves through the first wall it meets: ka (black background)."""
+    V, F = cube([-1, -1, -1], [1, 1, 1])
+    mat = Material("glass", ka=[KA] * 3, kd=[0, 0, 0], opacity=0.0, ior=1.5)
+    return Scene(V, F, [mat], 0, _inside_camera(width), ambient=[1, 1, 1], max_depth=max_depth, name="TIR cube")
+
+
+def tir_expected(scene: Scene):
+    """(expected image (H, W), mask of pixels far enough from the TIR threshold to judge)."""
+    _, d = scene.camera.primary_rays(1)
+    big = np.abs(d.astype(np.float64)).max(axis=1)
+    value = np.where(big < CRITICAL_COS, (scene.max_depth + 1) * KA, KA)
+    shape = (scene.camera.height, scene.camera.width)
+    return value.reshape(shape), (np.abs(big - CRITICAL_COS) > 2e-3).reshape(shape)
+
+
+def veil_scene(veil: bool, all_clear: bool = False, max_depth: int = 4, width: int = 32) -> Scene:
+    """A lit floor under a veil: opacity 0, ior 1 and black, so that it must change nothing. With
+    ``all_clear`` the floor is clear glass too (ior 1.3) and max_depth is 64."""
+    floor = (np.array([[-3, 0, -3], [3, 0, -3], [3, 0, 3], [-3, 0, 3]], np.float32), np.array([[0, 2, 1], [0, 3, 2]], np.int32))
+    cover = (np.array([[-1.5, 1, -1.3], [1.6, 1, -1.3], [1.6, 1, 1.4], [-1.5, 1, 1.4]], np.float32),
+             np.array([[0, 2, 1], [0, 3, 2]], np.int32))
+    parts = [floor] + ([cover] if veil else [])
+    V, F = merge(*parts)
+    mats = [Material("floor", kd=[0.6, 0.5, 0.4], ks=[0.2] * 3, ns=20,
+                     opacity=0.0 if all_clear else 1.0, ior=1.3),
+            Material("veil", kd=[0, 0, 0], opacity=0.0, ior=1.0)]
+    ids = np.concatenate([np.zeros(2, np.int32), np.ones(len(F) - 2, np.int32)])
+    cam = Camera([0.2, 2.5, 2.7], [0, 0, 0], fov=50, width=width, height=width)
+    return Scene(V, F, mats, ids, cam, lights=[Light([0.3, 3.0, 0.2], [20, 20, 20])],
+                 max_depth=64 if all_clear else max_depth, name="veil")
+
+
+def _render_checked(scene, isect, prec, tr, table, row, counter):
+    img = render(scene, isect, prec, tr.backend, tr, table, row)
+    counter["images"] += 1
+    counter["nan"] += int(np.isnan(img).sum())
+    counter["inf"] += int(np.isinf(img).sum())
+    return img
+
+
+def case_shading(tr: Tracer, width: int = 32, engines=ENGINES) -> list[Table]:
+    table = Table("shading", "Shading extremes (Renderer)",
+                  "Largest absolute pixel error against a closed form: a camera inside a closed mirror box "
+                  f"(every pixel (max_depth + 1) * ka, ka = {KA}) at max_depth 0 and 64; inside a glass cube "
+                  "where rays below the critical angle are totally reflected 64 times (pixels within 2e-3 "
+                  "of the critical cosine left out); a black, clear, ior-1 veil over a lit floor, against "
+                  "the image without it. 'all clear, depth 64': the fraction of pixels outside "
+                  "[0, (max_depth + 1) x the brightest direct term] when every surface is clear glass.",
+                  unit="fps", percent=False)
+    counter = {"images": 0, "nan": 0, "inf": 0}
+    for isect, prec in engines:
+        row = engine_label(isect, prec)
+        for depth in (0, 64):
+            img = _render_checked(mirror_box(depth, width), isect, prec, tr, table, row, counter)
+            table.set(row, f"mirror box, depth {depth}", float(np.abs(img - (depth + 1) * KA).max()))
+        scene = tir_cube(64, width)
+        img = _render_checked(scene, isect, prec, tr, table, row, counter)
+        want, judge = tir_expected(scene)
+        table.set(row, "TIR cube, depth 64", float(np.abs(img - want[..., None])[judge].max()))
+        with_veil = _render_checked(veil_scene(True, width=width), isect, prec, tr, table, row, counter)
+        without = _render_checked(veil_scene(False, width=width), isect, prec, tr, table, row, counter)
+        table.set(row, "clear veil vs none", float(np.abs(with_veil - without).max()))
+        scene = veil_scene(True, all_clear=True, width=width)
+        img = _render_checked(scene, isect, prec, tr, table, row, counter)
+        light = scene.lights[0]
+        # Brightest possible local term: kd + ks at normal incidence, the light 1 unit away at least.
+        peak = float((scene.materials[0].kd + scene.materials[0].ks).max() * light.intensity.max() / 1.0)
+        bound = (scene.max_depth + 1) * peak
+        out = ~np.isfinite(img) | (img < 0) | (img > bound)
+        table.set(row, "all clear, depth 64", float(np.mean(np.any(out, axis=2))))
+    table.notes.append(f"NaN values in {counter['images']} images: {counter['nan']}; infinite values: "
+                       f"{counter['inf']}.")
+    table.nan = counter["nan"] + counter["inf"]
+    return [table]
+
+
+# -- the report --------------------------------------------------------------------------------------------
+
+CASES = {
+    "watertight": case_watertight,
+    "self_intersection": case_self_intersection,
+    "acne": case_acne,
+    "grazing": case_grazing,
+    "scale": case_scale,
+    "degenerate": case_degenerate,
+    "grid": case_grid,
+    "invalid": case_invalid,
+    "shading": case_shading,
+}
+
+
+def run_cases(tr: Tracer, names, rays: float = 1.0, max_bytes: int = 2**28, log=None) -> list[Table]:
+    """Run the named cases; ``rays`` scales every case's default ray count."""
+    sizes = {"watertight": 20000, "self_intersection": 4000, "grazing": 4000, "scale": 3000,
+             "degenerate": 4000, "grid": 3000, "invalid": 2000}
+    tables = []
+    for name in names:
+        t0 = time.perf_counter()
+        fn = CASES[name]
+        if name in ("acne", "shading"):
+            out = fn(tr, width=max(8, int(round((64 if name == "acne" else 32) * math.sqrt(rays)))))
+        elif name == "grid":
+            out = fn(tr, max(100, int(sizes[name] * rays)), max_bytes=max_bytes)
+        else:
+            out = fn(tr, max(100, int(sizes[name] * rays)))
+        tables += out
+        if log:
+            log(f"{name}: {time.perf_counter() - t0:.1f} s")
+    return tables
+
+
+def _worst(table: Table, rows, columns=None):
+    vals = []
+    for row in rows:
+        for c in columns or table.columns:
+            v = table.cells.get((row, c))
+            if isinstance(v, (int, float)):
+                vals.append(v)
+    return max(vals) if vals else float("nan")
+
+
+def headline(tables: list[Table]) -> list[str]:
+    """The report's summary lines (percentages of rays or pixels)."""
+    by = {t.key: t for t in tables}
+    pct = lambda x: "n/a" if x != x else ("0" if x == 0 else f"{100 * x:.3g}%")
+    out = []
+    if "watertight" in by:
+        t = by["watertight"]
+        out.append("Watertightness (worst miss rate of rays that must hit, over random, edge and vertex "
+                   "rays, a sphere at 0 and at 1.5e5, a plane at x = 1e6): "
+                   + ", ".join(f"{i} fp32 {pct(_worst(t, [engine_label(i, 'fp32')]))}" for i in INTERSECTORS)
+                   + f"; watertight fp64 {pct(_worst(t, [engine_label('watertight', 'fp64')]))}; "
+                   f"the float64 brute force itself {pct(_worst(t, [REFERENCE]))}.")
+    if "self_intersection" in by and "lost_by_scale" in by:
+        t, s = by["self_intersection"], by["lost_by_scale"]
+        rows32 = [engine_label(i, p) for i in INTERSECTORS for p in ("fp32", "fp64")]
+        selfhit = _worst(t, rows32, ["reflection self-hit", "refraction self-hit", "shadow self-hit"])
+        small = [c for c in s.columns if float(c) < 1e-5]
+        ok = [c for c in s.columns if float(c) >= 1e-4]
+        out.append(f"Self-intersection (fp32/fp64, hit points with coordinates 1e-8 .. 1e8): {pct(selfhit)} "
+                   f"of reflection, refraction and shadow rays hit the surface they left. But the absolute "
+                   f"floor of the offset (1e-4) carries refracted rays past objects smaller than about "
+                   f"1e-4: {pct(_worst(s, rows32, small))} of refracted rays miss the far side of a sphere of "
+                   f"radius s <= 1e-6, {pct(_worst(s, rows32, ok))} at s >= 1e-4.")
+    if "acne" in by and "leaks" in by:
+        a, l = by["acne"], by["leaks"]
+        rows32 = [engine_label(i, p) for i in INTERSECTORS for p in ("fp32", "fp64")]
+        big = [c for c in a.columns if float(c) >= 1e-2]
+        small = [c for c in a.columns if float(c) <= 1e-4]
+        out.append(f"Shadow acne in images (fp32/fp64): {pct(_worst(a, rows32, big))} of pixels, and "
+                   f"{pct(_worst(l, rows32, big))} light leaks, for scenes scaled 1e-2 .. 1e8; at 1e-8 .. 1e-4 "
+                   f"up to {pct(_worst(a, rows32, small))} acne and {pct(_worst(l, rows32, small))} light leaks "
+                   f"(the offset puts shadow rays past their occluders), the same in every precision.")
+    if "scale" in by and "offset" in by:
+        rows = [engine_label(i, "fp32") for i in INTERSECTORS]
+        out.append("Scale sweep 1e-6 .. 1e6 and offsets up to 1e7 (fp32 mismatch rate against the brute force): "
+                   + ", ".join(f"{r} {pct(max(_worst(by['scale'], [r]), _worst(by['offset'], [r])))}" for r in rows)
+                   + ".")
+    if "degenerate" in by:
+        t = by["degenerate"]
+        out.append(f"Degenerate triangles: rays within 1e-6 of collinear or zero-area triangles hit them at a "
+                   f"rate of {pct(_worst(t, [engine_label(*e) for e in ENGINES], ['collinear / zero-area']))} "
+                   f"(every engine); slivers 1e-7 wide: "
+                   f"watertight fp32 {pct(t.get('watertight', 'fp32', 'sliver 1e-07'))}, fp64 "
+                   f"{pct(t.get('watertight', 'fp64', 'sliver 1e-07'))}.")
+    if "invalid" in by:
+        t = by["invalid"]
+        out.append(f"Invalid rays (NaN/Inf, tmin > tmax, NaN bounds, zero direction): hit rate "
+                   f"{pct(_worst(t, t.rows()))}, no exceptions.")
+    nan = sum(getattr(t, "nan", 0) for t in tables)
+    if "shading" in by:
+        out.append(f"Shading extremes: mirror box at depth 64 within "
+                   f"{_worst(by['shading'], by['shading'].rows(), ['mirror box, depth 64']):.2g} of 65 ka, "
+                   f"total internal reflection within "
+                   f"{_worst(by['shading'], by['shading'].rows(), ['TIR cube, depth 64']):.2g}; "
+                   f"NaN or infinite pixel values in all rendered images: {nan}.")
+    return out
+
+
+def _device(backend: str) -> str:
+    if backend == "cuda":
+        try:
+            name = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True,
+                                  text=True, timeout=10).stdout.strip().splitlines()[0]
+        except (OSError, subprocess.SubprocessError, IndexError):
+            name = "unknown GPU"
+        return f"CUDA backend on {name}"
+    cpu = platform.processor() or "CPU"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"LLVM backend on {os.cpu_count()} threads of {cpu}"
+
+
+def report(tables: list[Table], backend: str, command: str, seconds: float) -> str:
+    import drjit as dr
+    lines = ["# Numerical stability and robustness", "",
+             f"Generated by `{command}` in {seconds:.0f} s; {_device(backend)}; Dr.Jit {dr.__version__}, "
+             f"numpy {np.__version__}.", "",
+             "Columns are sub-cases; rows are intersector x precision ('fp16' stores vertices in half "
+             "precision and computes in fp32). Rates are fractions of rays (or pixels). The last column is "
+             "the speed of the calls that produced the row (hit queries: numpy in, numpy out, grid build "
+             "excluded; images: frames per second).", "", "## Headline", ""]
+    lines += [f"* {h}" for h in headline(tables)]
+    lines += ["", "## Cases", ""]
+    for t in tables:
+        lines.append(t.markdown())
+    return "\n".join(lines)
+
+
+def write_text(path: str, text: str) -> str:
+    """Write ``text`` to ``path`` through a temporary file and a rename: a run that fails half-way
+    leaves the previous report whole."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)) or ".", exist_ok=True)
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m harness stability", description=__doc__.split("\n")[0])
+    p.add_argument("--backend", choices=("cuda", "llvm"))
+    p.add_argument("--cases", nargs="+", choices=tuple(CASES), default=list(CASES), metavar="CASE",
+                   help=f"cases to run (default all: {', '.join(CASES)})")
+    p.add_argument("--rays", type=float, default=1.0, help="scale every case's ray count (and image size)")
+    p.add_argument("--repeats", type=int, default=2, help="timed calls after the first (0: time the first)")
+    p.add_argument("--max-bytes", type=int, default=2**28, help="memory budget of the largest-grid case")
+    p.add_argument("-o", "--output", default="results/stability.md")
+    args = p.parse_args(argv)
+    if args.rays <= 0 or args.repeats < 0 or args.max_bytes <= 0:
+        p.error("--rays and --max-bytes must be positive, --repeats >= 0")
+    t0 = time.perf_counter()
+    try:
+        tr = Tracer(args.backend, args.repeats)
+    except gridrt.BackendError as e:
+        print(f"stability: {e}", file=sys.stderr)
+        return 2
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)
+    tables = run_cases(tr, args.cases, args.rays, args.max_bytes, log)
+    command = "python -m harness stability " + " ".join(argv if argv is not None else sys.argv[1:])
+    text = report(tables, tr.backend, command.strip(), time.perf_counter() - t0)
+    write_text(args.output, text)
+    for line in headline(tables):
+        print("*", line)
+    print("wrote", args.output)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

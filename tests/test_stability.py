@@ -1,0 +1,208 @@
+"""Numerical stress cases of harness.stability, with bounds (LLVM backend, small ray counts).
+
+Exact zeros are asserted where exact answers exist (watertight rays, zero-area triangles, invalid
+rays, the closed-form images); elsewhere the bounds sit above the measured rates with room for
+other seeds, and well below what a broken traversal or intersector produces. The expensive cases
+(images, secondary rays) run a subset of intersector x precision combinations.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import gridrt
+from gridrt.grid import GridError, build_grid
+from harness import stability as st
+
+FP32 = [(i, "fp32") for i in st.INTERSECTORS]
+FP64 = [(i, "fp64") for i in st.INTERSECTORS]
+ROBUST = [("moller", "fp32"), ("watertight", "fp32")] + FP64   # fp32 engines that should agree exactly
+
+
+@pytest.fixture(scope="module")
+def tr():
+    return st.Tracer("llvm", repeats=0)
+
+
+def _rows(engines):
+    return [st.engine_label(*e) for e in engines]
+
+
+def _max(table, engines, columns=None):
+    vals = [table.cells[(r, c)] for r in _rows(engines) for c in (columns or table.columns)]
+    assert all(isinstance(v, float) for v in vals), vals
+    return max(vals)
+
+
+# -- watertightness --------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def watertight(tr):
+    return st.case_watertight(tr, n=1500)[0]
+
+
+def test_watertight_intersector_never_misses_in_fp32_and_fp64(watertight):
+    assert _max(watertight, [("watertight", "fp32"), ("watertight", "fp64")]) == 0.0
+    at_origin = [c for c in watertight.columns if c.startswith("sphere at 0:")]
+    assert _max(watertight, [("watertight", "fp16")], at_origin) == 0.0
+
+
+def test_other_intersectors_miss_only_at_edges(watertight):
+    random = [c for c in watertight.columns if c.endswith(": random")]
+    assert _max(watertight, FP32, random) <= 0.01
+    assert _max(watertight, [("classic", "fp64"), ("moller", "fp64")], random) == 0.0
+    # Not watertight, but a broken traversal would lose far more than this.
+    assert _max(watertight, FP32) < 0.4
+
+
+def test_fp16_reports_scenes_beyond_its_range(watertight):
+    far = [c for c in watertight.columns if not c.startswith("sphere at 0:")]
+    for isect in st.INTERSECTORS:
+        for c in far:
+            assert watertight.get(isect, "fp16", c) == "beyond fp16 range"
+
+
+def test_ray_far_from_the_origin_through_an_edge_hits():
+    """Regression: the DDA set-up in float32 shifted the grid by a tenth of a cell at x = 1.5e5,
+    and this ray (through an edge of a closed sphere, from inside) fell between cells."""
+    V, F = st.sphere(3, 1.0, (1.5e5, 0.0, 0.0))
+    o = np.array([[1.4999947e05, 5.6664463e-02, -5.3143603e-01]], np.float32)
+    d = np.array([[0.00297947, -0.02683462, -0.31721774]], np.float32)
+    for grid in ("auto", 1):
+        h = gridrt.intersect((V, F), o, d, intersector="watertight", grid=grid, backend="llvm")
+        assert h.hit.all(), grid
+
+
+def test_fp16_storage_refuses_coordinates_it_cannot_hold():
+    """Regression: vertices beyond 65504 were stored as inf and every ray silently missed."""
+    V, F = st.sphere(1, 1.0, (1.5e5, 0.0, 0.0))
+    with pytest.raises(ValueError, match="float16.*fp32"):
+        gridrt.intersect((V, F), V[:1], np.ones((1, 3)), precision="fp16", backend="llvm")
+    with pytest.raises(ValueError, match="float16"):
+        gridrt.Renderer(st.acne_scene(1e5, 8, 6), "fp16", backend="llvm")
+
+
+# -- self-intersection and acne ------------------------------------------------------------------------
+
+SELF_ENGINES = FP32 + [("watertight", "fp64"), ("moller", "fp16")]
+
+
+@pytest.fixture(scope="module")
+def self_tables(tr):
+    return st.case_self_intersection(tr, n=300, engines=SELF_ENGINES, scales=(1e-8, 1e-4, 1.0, 1e4, 1e8))
+
+
+def test_secondary_rays_never_hit_the_surface_they_leave(self_tables):
+    pooled, by_scale, _ = self_tables
+    self_hit = ["reflection self-hit", "refraction self-hit", "shadow self-hit"]
+    assert _max(pooled, FP32 + [("watertight", "fp64")], self_hit) == 0.0
+    assert _max(by_scale, FP32 + [("watertight", "fp64")]) == 0.0
+
+
+def test_refraction_survives_the_offset_down_to_scale_1e_minus_4(self_tables):
+    _, _, lost = self_tables
+    # Below 1e-4 the offset's absolute floor (1e-4) exceeds the sphere: documented, not asserted.
+    assert _max(lost, FP32 + [("watertight", "fp64")], ["1e-04", "1e+00", "1e+04", "1e+08"]) == 0.0
+    assert lost.get("moller", "fp16", "1e+08") == "beyond fp16 range"
+
+
+def test_no_shadow_acne_from_1e_minus_2_to_1e8(tr):
+    engines = FP32 + [("moller", "fp64")]
+    acne, leaks = st.case_acne(tr, width=32, scales=(1e-2, 1.0, 1e4, 1e8), engines=engines)
+    assert acne.nan == 0
+    assert _max(acne, engines) <= 0.01
+    assert _max(leaks, engines) <= 0.01
+
+
+# -- rays and geometry ------------------------------------------------------------------------------
+
+def test_grazing_axis_parallel_and_grid_aligned_rays(tr):
+    table = st.case_grazing(tr, n=1000)[0]
+    assert _max(table, FP32 + FP64) <= 0.005
+    assert _max(table, [(i, "fp16") for i in st.INTERSECTORS]) <= 0.1
+
+
+def test_scale_and_offset_sweeps(tr):
+    scale, offset = st.case_scale(tr, n=800)
+    assert _max(scale, ROBUST) <= 0.005
+    assert _max(offset, ROBUST) <= 0.005
+    assert _max(scale, [("classic", "fp32")]) <= 0.05
+    assert _max(offset, [("classic", "fp32")]) <= 0.05
+    assert scale.get("watertight", "fp16", "1e+06") == "beyond fp16 range"
+
+
+def test_degenerate_triangles(tr):
+    table = st.case_degenerate(tr, n=1000)[0]
+    every = [(i, p) for p in st.PRECISIONS for i in st.INTERSECTORS]
+    # Zero-area triangles are never hit, in any precision.
+    assert _max(table, every, ["collinear / zero-area"]) == 0.0
+    copies = ["1000 copies: first hit", "1000 copies: all-hits count"]
+    assert _max(table, FP32 + FP64, copies) == 0.0
+    slivers = [c for c in table.columns if c.startswith("sliver")]
+    assert _max(table, FP64, slivers) == 0.0
+    assert _max(table, [("moller", "fp32"), ("watertight", "fp32")], ["sliver 1e-04"]) <= 0.02
+
+
+def test_zero_area_triangles_are_missed_by_rays_grazing_them():
+    """Regression: rays within 1e-6 of exactly collinear triangles hit them (moller, watertight)."""
+    V = np.array([[0, 0, 0], [1, 1, 1], [0.5, 0.5, 0.5], [0.25, 0.5, 0.75], [0.75, 1.5, 2.25], [1.0, 2.0, 3.0]],
+                 np.float32)
+    F = np.array([[0, 1, 2], [3, 4, 5]], np.int32)
+    o, d = st.near_segment_rays(V, F, 4000, seed=9)
+    for prec in st.PRECISIONS:
+        for isect in st.INTERSECTORS:
+            h = gridrt.intersect((V, F), o, d, intersector=isect, precision=prec, backend="llvm")
+            assert not h.hit.any(), (isect, prec, int(h.hit.sum()))
+
+
+def test_grid_extremes(tr):
+    table = st.case_grid(tr, n=800, max_bytes=4 * 2**20)[0]
+    assert _max(table, ROBUST) <= 0.005
+    assert _max(table, [("classic", "fp32")]) <= 0.02
+
+
+def test_largest_grid_under_a_budget_is_the_largest():
+    V, F = st.random_soup(50, 1)
+    budget = 2**20
+    n = st.largest_grid(V, F, budget)
+    build_grid(V, F, n, max_bytes=budget)
+    with pytest.raises(GridError, match="max_bytes"):
+        build_grid(V, F, n + 1, max_bytes=budget)
+
+
+def test_invalid_rays_miss_and_never_raise(tr):
+    table = st.case_invalid(tr, n=300, engines=FP32 + [("watertight", "fp64"), ("moller", "fp16")])[0]
+    assert _max(table, FP32 + [("watertight", "fp64"), ("moller", "fp16")]) == 0.0
+
+
+# -- shading ---------------------------------------------------------------------------------------
+
+def test_shading_extremes_match_closed_forms(tr):
+    engines = FP32 + [("moller", "fp64"), ("moller", "fp16")]
+    table = st.case_shading(tr, width=16, engines=engines)[0]
+    assert table.nan == 0
+    assert _max(table, engines, ["mirror box, depth 0", "mirror box, depth 64", "TIR cube, depth 64"]) <= 1e-5
+    assert _max(table, engines, ["clear veil vs none"]) <= 1e-3
+    assert _max(table, engines, ["all clear, depth 64"]) == 0.0
+
+
+# -- the report ------------------------------------------------------------------------------------
+
+def test_report_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    from harness.__main__ import main
+    out = tmp_path / "results" / "stability.md"
+    assert main(["stability", "--backend", "llvm", "--cases", "grazing", "--rays", "0.05", "--repeats", "0",
+                 "-o", str(out)]) == 0
+    text = out.read_text()
+    assert "## Headline" in text and "Grazing" in text and "| watertight fp32 |" in text
+    # A run that fails half-way leaves the previous report as it was, and no temporary file.
+    def fail(*args, **kwargs):
+        raise RuntimeError("interrupted")
+    monkeypatch.setattr(st, "run_cases", fail)
+    with pytest.raises(RuntimeError):
+        st.main(["--backend", "llvm", "--cases", "grazing", "-o", str(out)])
+    assert out.read_text() == text
+    with pytest.raises(TypeError):
+        st.write_text(str(out), None)        # fails inside the write
+    assert out.read_text() == text
+    assert [p.name for p in out.parent.iterdir()] == ["stability.md"]
