@@ -7,7 +7,8 @@ Both renderers trace docs/whitted.md with the same rays; Mitsuba uses its own BV
 LLVM, OptiX on CUDA), gridrt its uniform grid. Each is warmed up (kernel compilation and caches)
 and then timed over N frames; the medians are printed side by side. "frame" is wall time from the
 call to an (H, W, 3) numpy image; "kernels" is the device time Dr.Jit's kernel history reports.
-The two images are also compared, so a fast wrong frame does not go unnoticed.
+"gridrt/Mi" is gridrt's frame rate over Mitsuba's. The two images are also compared (PSNR on
+sRGB), so a fast wrong frame does not go unnoticed.
 """
 from __future__ import annotations
 
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
     print(f"backend {backend}; Mitsuba whitted ({'OptiX' if backend == 'cuda' else 'Embree'}) vs gridrt "
           f"{args.variant}; median of {args.frames} frames after {args.warmup} warm-up frames", flush=True)
     head = (f"{'scene':<22} {'size':>9} {'triangles':>10} | {'Mitsuba fps':>11} {'kernels ms':>10} | "
-            f"{'gridrt fps':>10} {'kernels ms':>10} | {'speed-up':>8} {'PSNR':>7}")
+            f"{'gridrt fps':>10} {'kernels ms':>10} | {'gridrt/Mi':>9} {'PSNR':>7}")
     rows = []
     for path in paths:
         r = bench(path, width, args.frames, args.warmup, backend, args.variant)
@@ -101,7 +102,7 @@ def main(argv=None) -> int:
         line = (f"{r['scene']:<22} {r['width']:>4}x{r['height']:<4} {r['triangles']:>10,} | "
                 f"{1 / r['mitsuba_wall']:>11.2f} {1e3 * r['mitsuba_kernels']:>10.2f} | "
                 f"{1 / r['gridrt_wall']:>10.2f} {1e3 * r['gridrt_kernels']:>10.2f} | "
-                f"{r['mitsuba_wall'] / r['gridrt_wall']:>7.2f}x {psnr:>7}")
+                f"{r['mitsuba_wall'] / r['gridrt_wall']:>8.2f}x {psnr:>7}")
         if len(rows) == 1:
             print(head)
         print(line, flush=True)

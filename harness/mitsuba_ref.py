@@ -66,7 +66,6 @@ def set_variant(variant: str | None = None):
     """Activate the Mitsuba variant and return the ``mitsuba`` module."""
     variant = resolve_variant(variant)
     _backend.resolve("cuda" if variant.startswith("cuda") else "llvm")  # clear error when unusable
-    import mitsuba as mi
     if mi.variant() != variant:
         mi.set_variant(variant)
     _register()
@@ -94,7 +93,6 @@ def clip_planes(scene: Scene) -> tuple[float, float]:
 
 
 def _sensor_dict(scene: Scene, spp: int) -> dict:
-    import mitsuba as mi
     cam = scene.camera
     near, far = clip_planes(scene)
     return {
@@ -125,7 +123,7 @@ def _material_faces(scene: Scene) -> list[tuple[int, np.ndarray]]:
     return [(int(k), np.flatnonzero(scene.material_ids == k)) for k in np.unique(scene.material_ids)]
 
 
-def _mesh(mi, name: str, scene: Scene, tri_ids: np.ndarray):
+def _mesh(name: str, scene: Scene, tri_ids: np.ndarray):
     faces = scene.faces[tri_ids]
     used, local = np.unique(faces.reshape(-1), return_inverse=True)
     has_normals = scene.normals is not None
@@ -148,23 +146,19 @@ def to_mitsuba(scene: Scene, spp: int | None = None, variant: str | None = None)
     ``eye`` at ``target``. ``spp`` (samples per pixel axis, default ``scene.spp``) sets the
     sensor's stratified sampler. Uses the active Mitsuba variant unless ``variant`` is given.
     """
-    mi = set_variant(variant) if variant is not None else _mi()
+    if variant is not None:
+        set_variant(variant)
+    elif mi.variant() is None:
+        set_variant(None)
+    _register()
     spp = int(scene.spp if spp is None else spp)
     desc = {"type": "scene", "sensor": _sensor_dict(scene, spp)}
     for k, tri_ids in _material_faces(scene):
-        desc[f"mat{k}"] = _mesh(mi, f"mat{k}", scene, tri_ids)
+        desc[f"mat{k}"] = _mesh(f"mat{k}", scene, tri_ids)
     for i, light in enumerate(scene.lights):
         desc[f"light{i}"] = {"type": "point", "position": light.position.tolist(),
                              "intensity": {"type": "rgb", "value": light.intensity.tolist()}}
     return mi.load_dict(desc)
-
-
-def _mi():
-    import mitsuba as mi
-    if mi.variant() is None:
-        set_variant(None)
-    _register()
-    return mi
 
 
 @dataclasses.dataclass
@@ -183,8 +177,6 @@ class ShapeTable:
 
     @classmethod
     def build(cls, mi_scene, scene: Scene) -> "ShapeTable":
-        import drjit as dr
-        import mitsuba as mi
         faces_of = dict(_material_faces(scene))
         regs, mats, bases, ids = [], [], [], []
         base = 0
@@ -239,15 +231,13 @@ def integrator_class():
 
     Mitsuba's Python classes are per variant, so the class is made once per variant.
     """
-    import mitsuba as mi
     variant = mi.variant()
     if variant not in _CLASSES:
-        _CLASSES[variant] = _make_class(mi)
+        _CLASSES[variant] = _make_class()
     return _CLASSES[variant]
 
 
 def _register():
-    import mitsuba as mi
     cls = integrator_class()
     if getattr(cls, "_registered", False):
         return
@@ -255,9 +245,9 @@ def _register():
     cls._registered = True
 
 
-def _make_class(mi):
-    # dr.syntax re-compiles the methods below and resolves names as module globals: use the
-    # module's ``mi``/``dr`` (mi dispatches to the active variant), not closure variables.
+def _make_class():
+    # dr.syntax re-compiles the methods below and resolves names as module globals: they use the
+    # module's ``mi``/``dr`` (``mi`` dispatches to the active variant), never closure variables.
 
     class WhittedIntegrator(mi.SamplingIntegrator):
         """docs/whitted.md as a Mitsuba integrator.
@@ -498,7 +488,7 @@ class Reference:
     """
 
     def __init__(self, scene: Scene, variant: str | None = None, spp: int | None = None, **props):
-        self.mi = mi = set_variant(variant)
+        set_variant(variant)
         self.variant = mi.variant()
         self.scene = scene
         self.spp = int(scene.spp if spp is None else spp)
@@ -509,7 +499,6 @@ class Reference:
         self.integrator.bind(scene, self.mi_scene)
 
     def render(self) -> np.ndarray:
-        mi = self.mi
         if mi.variant() != self.variant:
             mi.set_variant(self.variant)
         img = mi.render(self.mi_scene, integrator=self.integrator, spp=self.spp ** 2, seed=0)
@@ -532,7 +521,7 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict[str, np.ndarray
     Returns ``t`` (H, W) float32: distance from the eye along the unit ray (0 on a miss), and
     ``tri`` (H, W) int32: the gridrt triangle id hit, -1 on a miss.
     """
-    mi = set_variant(variant)
+    set_variant(variant)
     mi_scene = to_mitsuba(scene, spp=1)
     aov = mi.load_dict({"type": "aov", "aovs": "dd:depth,pi:prim_index,si:shape_index"})
     out = np.array(mi.render(mi_scene, integrator=aov, spp=1, seed=0), dtype=np.float64)
@@ -554,7 +543,7 @@ def sensor_rays(scene: Scene, spp: int = 1, variant: str | None = None) -> tuple
     Returns origins and unit directions (H*W*spp^2, 3) float32 from ``sensor.sample_ray``.
     The origins lie on the near plane (see ``clip_planes``).
     """
-    mi = set_variant(variant)
+    set_variant(variant)
     cam = scene.camera
     sensor = mi.load_dict(_sensor_dict(scene, spp))
     n = int(spp)

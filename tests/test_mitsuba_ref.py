@@ -1,9 +1,11 @@
 """The Mitsuba reference against closed forms: camera rays, sampling, and each term of docs/whitted.md.
 
-All scenes are built by hand (numpy geometry, gridrt.Scene) and rendered on llvm_ad_rgb at small
-resolutions.
+All scenes are built by hand (numpy geometry, gridrt.Scene) and rendered at small resolutions on
+llvm_ad_rgb, or on the variant named by $GRIDRT_MITSUBA_VARIANT (cuda_ad_rgb on a GPU machine).
 """
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from gridrt import Camera, Light, Material, Scene
 
 mr = pytest.importorskip("harness.mitsuba_ref")
 
-VARIANT = "llvm_ad_rgb"
+VARIANT = os.environ.get("GRIDRT_MITSUBA_VARIANT", "llvm_ad_rgb")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -444,3 +446,25 @@ def test_integrator_needs_bind():
         chain.append(str(e))
         e = e.__cause__
     assert any("bind" in m for m in chain)
+
+
+def test_to_mitsuba_layout():
+    """One mesh per used material with that material's faces, normals kept, one emitter per light."""
+    v, f, n = icosphere(1)
+    mids = np.arange(len(f)) % 3
+    mids[mids == 1] = 2  # material 1 unused
+    scene = Scene(vertices=v, faces=f, normals=n, material_ids=mids, camera=CAMERAS[0],
+                  materials=[Material("a"), Material("b"), Material("c")],
+                  lights=[Light([0, 3, 0], [1, 1, 1]), Light([1, 3, 0], [2, 2, 2])])
+    mi_scene = mr.to_mitsuba(scene, variant=VARIANT)
+    shapes = {s.id(): s for s in mi_scene.shapes()}
+    assert sorted(shapes) == ["mat0", "mat2"]
+    assert shapes["mat0"].face_count() == np.count_nonzero(mids == 0)
+    assert shapes["mat2"].face_count() == np.count_nonzero(mids == 2)
+    assert all(s.has_vertex_normals() for s in shapes.values())
+    assert len(mi_scene.emitters()) == 2
+    table = mr.ShapeTable.build(mi_scene, scene)
+    assert sorted(table.triangle_ids.tolist()) == list(range(len(f)))
+    for slot, k in enumerate(table.slot_material):
+        ids = table.triangle_ids[table.slot_base[slot]:][:np.count_nonzero(mids == k)]
+        assert np.all(mids[ids] == k)
