@@ -139,7 +139,8 @@ def main(argv=None) -> int:
     for s in args.scenes:
         rows += bench_scene(s, args.width, args.height, names, backend, args.repeats)
     if args.json:
-        with open(args.json, "w") as fh:
+        from harness.files import replacing
+        with replacing(args.json) as fh:
             json.dump(rows, fh, indent=1)
     return 0
 

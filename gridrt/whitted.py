@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .scene import Scene
-from .traverse import INVALID, Traverser
+from .traverse import Traverser
 
 EPS = 1e-4
 """Secondary rays start EPS * (1 + max|p_i|) off the surface along the geometric normal."""
@@ -75,7 +75,6 @@ class Shader:
         return p + ng * (scale * side)
 
     def surface(self, tri, u, v, d, active):
-        t = self.t
         v0, v1, v2 = self.s.triangle(tri, active)
         p = v0 * (1.0 - u - v) + v1 * u + v2 * v
         ng = dr.normalize(dr.cross(v1 - v0, v2 - v0))
@@ -92,9 +91,7 @@ class Shader:
 
     def local(self, h: Hit, d, active):
         """Ambient + Phong of every point light, each attenuated by its shadow ray (Vec3)."""
-        t = self.t
-        V, F = t.Vec3, t.Float
-        out = V(0)
+        out = self.t.Vec3(0)
         if self.features["ambient"]:
             out += h.mat.ka * self.ambient
         for pos, intensity in self.lights:

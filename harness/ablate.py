@@ -50,6 +50,8 @@ import time
 
 import numpy as np
 
+from harness.files import replacing
+
 from .measure import (REPO, Job, Protocol, RunStore, build_figures, frames_config, grid_label, gridrt_renderer,
                       load_scene, mitsuba_image, platform_name, platform_slug, run_jobs, scaled_size,
                       scene_settings, time_interleaved)
@@ -526,8 +528,7 @@ def main(argv=None) -> int:
              "offset': the same ray from the surface itself. The tables and plots beside this file hold every "
              "configuration.", ""] + summarise(results)
     path = os.path.join(folder, f"summary.{tag}.md")
-    os.makedirs(folder, exist_ok=True)
-    with open(path, "w") as f:
+    with replacing(path) as f:
         f.write("\n".join(lines) + "\n")
     print(f"ablate: {sum(len(r) for r in results.values())} configurations in {time.perf_counter() - t0:.0f} s; "
           f"summary {os.path.relpath(path, args.results)}", flush=True)

@@ -128,10 +128,9 @@ def main(argv=None) -> int:
               f"{row['psnr_srgb_vs_mitsuba']:>6.1f}", flush=True)
         gc.collect()
     if a.json:
-        tmp = a.json + ".tmp"
-        with open(tmp, "w") as f:
+        from harness.files import replacing
+        with replacing(a.json) as f:
             json.dump({"device": gridrt.backend.device_name(backend), "rows": rows}, f, indent=1)
-        os.replace(tmp, a.json)
     return 0
 
 

@@ -10,7 +10,6 @@ import os
 import sys
 import time
 
-import numpy as np
 
 
 def scene_paths(root="scenes") -> list[str]:
@@ -51,11 +50,10 @@ def sheet(rendered, path, columns=4):
         ax.set_title(f"{scene.name}\n{scene.num_objects} objects, {scene.num_lights} lights, "
                      f"{scene.num_triangles:,} triangles", fontsize=9)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=90)
+    from harness.files import replacing
+    with replacing(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 

@@ -160,6 +160,7 @@ def keep_failure(scene: str, variant: str, gridrt_img, mitsuba_img, result: Gate
             np.save(paths[key], img)
     if result is not None:
         paths["figures"] = os.path.join(out, "gate.json")
-        with open(paths["figures"], "w") as fh:
+        from harness.files import replacing
+        with replacing(paths["figures"]) as fh:
             json.dump({"scene": scene, "variant": variant, **result.as_dict()}, fh, indent=2)
     return paths

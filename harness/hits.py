@@ -227,7 +227,8 @@ def main(argv=None) -> int:
                grid=args.grid, repeats=args.repeats, timing=not args.no_timing, mitsuba=not args.no_mitsuba)
     print_table(rows)
     if args.json:
-        with open(args.json, "w") as fh:
+        from harness.files import replacing
+        with replacing(args.json) as fh:
             json.dump({"scene": scene.name, "path": path, "triangles": scene.num_triangles, "rows": rows}, fh, indent=1)
     return 0
 

@@ -36,13 +36,14 @@ import re
 import shutil
 import statistics
 import subprocess
-import tempfile
 import time
 import tomllib
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from harness.files import replacing
 
 import gridrt  # noqa: F401  (sets DRJIT_LIBLLVM_PATH before drjit or mitsuba load)
 
@@ -260,18 +261,9 @@ def frames_config(scene: str, variant: str, backend: str, *, grid=None, width=No
 # ---------------------------------------------------------------------------------------------
 def write_json_atomic(path: str, obj) -> str:
     """Write ``obj`` as JSON so that readers see the old file or the new one, never half of one."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1, sort_keys=False, default=_json_default)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with replacing(path) as f:
+        json.dump(obj, f, indent=1, sort_keys=False, default=_json_default)
+        f.write("\n")
     return path
 
 

@@ -11,15 +11,14 @@ compute metrics).
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
+from gridrt.image import srgb_encode, write_image  # noqa: F401  (part of this module's API)
 
-def srgb(linear: np.ndarray) -> np.ndarray:
-    """sRGB transfer function (IEC 61966-2-1) of linear values clamped to [0, 1]; same shape, float64."""
-    x = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+srgb = srgb_encode
+"""sRGB transfer function of linear values clamped to [0, 1] (``gridrt.image.srgb_encode``)."""
 
 
 def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:
@@ -111,44 +110,6 @@ def compare(a, b) -> dict:
 # ---------------------------------------------------------------------------------------------
 # files
 # ---------------------------------------------------------------------------------------------
-def write_image(path: str, img: np.ndarray) -> str:
-    """Write an image by extension: ``.exr`` linear float32, ``.png`` 8-bit sRGB-encoded.
-
-    ``img`` is (H, W, 3) linear float, or (H, W, 3) uint8 already display-ready (written as is, PNG
-    only). Creates the parent directory; returns ``path``.
-    """
-    import OpenImageIO as oiio
-    img = np.asarray(img)
-    ext = os.path.splitext(path)[1].lower()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    if ext == ".exr":
-        if img.dtype == np.uint8:
-            raise ValueError("EXR files hold linear float images, got uint8")
-        data, fmt = np.ascontiguousarray(img, np.float32), oiio.FLOAT
-    elif ext == ".png":
-        if img.dtype == np.uint8:
-            data = np.ascontiguousarray(img)
-        else:
-            data = np.ascontiguousarray(np.round(srgb(img) * 255).astype(np.uint8))
-        fmt = oiio.UINT8
-    else:
-        raise ValueError(f"unsupported image extension {ext!r}: use .png or .exr")
-    h, w = data.shape[:2]
-    channels = 1 if data.ndim == 2 else data.shape[2]
-    out = oiio.ImageOutput.create(path)
-    if out is None:
-        raise OSError(f"cannot create {path}: {oiio.geterror()}")
-    spec = oiio.ImageSpec(w, h, channels, fmt)
-    if ext == ".png":
-        spec.attribute("oiio:ColorSpace", "sRGB")
-    if not out.open(path, spec) or not out.write_image(data):
-        err = out.geterror()
-        out.close()
-        raise OSError(f"cannot write {path}: {err}")
-    out.close()
-    return path
-
-
 def read_image(path: str) -> np.ndarray:
     """Read back what ``write_image`` wrote: EXR as float32 linear, PNG as uint8 (H, W, C)."""
     import OpenImageIO as oiio

@@ -6,7 +6,6 @@ returns its path.
 from __future__ import annotations
 
 import math
-import os
 
 import matplotlib
 
@@ -16,8 +15,9 @@ from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullLocator  # n
 
 
 def _save(fig, path: str) -> str:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    from harness.files import replacing
+    with replacing(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 

@@ -1134,15 +1134,9 @@ def report(tables: list[Table], backend: str, command: str, seconds: float) -> s
 def write_text(path: str, text: str) -> str:
     """Write ``text`` to ``path`` through a temporary file and a rename: a run that fails half-way
     leaves the previous report whole."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)) or ".", exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    from harness.files import replacing
+    with replacing(path) as fh:
+        fh.write(text)
     return path
 
 

@@ -35,6 +35,7 @@ import time
 from dataclasses import dataclass, field
 
 from . import paper
+from .files import replacing
 from .measure import (MITSUBA, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
                       measure_compare, measure_frames, measure_hits, measure_quality, platform_name, platform_slug,
                       platforms, run_jobs, scaled_size, scene_settings)
@@ -272,10 +273,10 @@ def write_table(t: Table, folder: str) -> list[str]:
     lines.append("|" + "|".join("---" for _ in t.columns) + "|")
     for r in t.rows:
         lines.append("| " + " | ".join(_md_value(c, v) for c, v in zip(t.columns, r)) + " |")
-    with open(md, "w") as f:
+    with replacing(md) as f:
         f.write("\n".join(lines) + "\n")
     path = os.path.join(folder, t.stem + ".csv")
-    with open(path, "w", newline="") as f:
+    with replacing(path, newline="") as f:
         w = csv.writer(f)
         w.writerow(t.columns)
         for r in t.rows:
@@ -662,7 +663,7 @@ def write_all(p: Profile, results: str) -> list[str]:
                 written.append(path)
                 index.append(f"- plot: [{os.path.basename(path)}](../plots/{os.path.basename(path)})")
     index_path = os.path.join(tables_dir, f"index.{p.name}.md")
-    with open(index_path, "w") as f:
+    with replacing(index_path) as f:
         f.write("\n".join(index) + "\n")
     written.append(index_path)
     return written

@@ -175,9 +175,10 @@ def main(argv=None) -> int:
     print(f"\n{len(results) - len(failed)}/{len(results)} pass the gate "
           f"({time.perf_counter() - t_start:.0f} s); images in {out_root}")
     os.makedirs(out_root, exist_ok=True)
-    with open(os.path.join(out_root, "summary.json"), "w") as fh:
+    from harness.files import replacing
+    with replacing(os.path.join(out_root, "summary.json")) as fh:
         json.dump({"backend": backend, "mitsuba_variant": mr.VARIANTS[backend], "results": results}, fh, indent=2)
-    with open(os.path.join(out_root, "summary.csv"), "w", newline="") as fh:
+    with replacing(os.path.join(out_root, "summary.csv"), newline="") as fh:
         wr = csv.writer(fh)
         wr.writerow(COLUMNS + ("reasons",))
         for r in results:

@@ -332,8 +332,6 @@ def test_write_image_replaces_files_whole(tmp_path, monkeypatch):
     assert open(path, "rb").read() == before
 
 
-@pytest.mark.xfail(strict=True, reason="harness.metrics.write_image writes in place: a failed write "
-                                       "destroys the previous file")
 def test_harness_metrics_write_image_replaces_files_whole(tmp_path, monkeypatch):
     from harness.metrics import write_image
     path = str(tmp_path / "img.png")
@@ -343,3 +341,4 @@ def test_harness_metrics_write_image_replaces_files_whole(tmp_path, monkeypatch)
     with pytest.raises(OSError):
         write_image(path, np.zeros((4, 5, 3), np.float32))
     assert open(path, "rb").read() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["img.png"]  # no temporary left behind
