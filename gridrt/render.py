@@ -128,10 +128,16 @@ class Renderer:
         shader = self.shader(inputs)
         o, d = self._rays(self.spp, inputs)
         L = shader.trace_list(o, d)
+        return self._average_strata(L)
+
+    def _average_strata(self, L):
+        """(H*W*n^2) samples -> (H*W) pixel means; samples of a pixel are adjacent lanes."""
         n = self.spp * self.spp
-        if n > 1:
-            L = type(L)(*[dr.block_sum(L[i], n) * (1.0 / n) for i in range(3)])
-        return L
+        if n == 1:
+            return L
+        # One kernel for all three channels: reducing an unevaluated channel would re-trace it.
+        dr.eval(L)
+        return type(L)(*[dr.block_sum(L[i], n) * (1.0 / n) for i in range(3)])
 
     def render(self) -> np.ndarray:
         """One frame: (H, W, 3) float32 linear RGB."""
@@ -176,10 +182,7 @@ class Renderer:
         count = {}
         L = shader.trace_tree(o, d, count)
         self.stats["rays"] = count
-        n = self.spp * self.spp
-        if n > 1:
-            L = type(L)(*[dr.block_sum(L[i], n) * (1.0 / n) for i in range(3)])
-        return L
+        return self._average_strata(L)
 
     def primary_hits(self) -> tuple[np.ndarray, np.ndarray]:
         """First hits of the pixel-centre rays: t (H, W) float32 (inf on miss), tri (H, W) int32 (-1)."""
