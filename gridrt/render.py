@@ -69,7 +69,10 @@ class Renderer:
         self.stats = {"grid_seconds": t1 - t0, "upload_seconds": t2 - t1, "grid": self.grid.stats.as_dict(),
                       "device_bytes": int(self.storage.bytes), "variant": self.variant.name,
                       "backend": self.backend, "features": Shader.compiled_features(scene, general)}
-        self._frame = dr.freeze(self._trace_frame) if freeze else self._trace_frame
+        # Dr.Jit 1.5 aborts ("jit_var(r0): unknown variable") when a frozen frame takes CUDA
+        # hardware textures as inputs; those frames are traced anew (their kernels stay cached).
+        self.frozen = freeze and not (self.backend == "cuda" and self.variant.storage == "texture")
+        self._frame = dr.freeze(self._trace_frame) if self.frozen else self._trace_frame
         self._recorded = False
 
     def shader(self, inputs=None) -> Shader:

@@ -27,11 +27,13 @@ step variants 60 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml 
 step bench 150 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
 step hits 50 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --json "$work/hits.json"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
-for s in Bunny tree_glass Alexandra; do
+for s in ${GPU_IMAGE_SCENES:-Bunny tree_glass Alexandra}; do
   step "images-$s" 30 python3 benchmarks/bench_variants.py --scene scenes/$s.toml --frames 2 --save "$work/img"
 done
 step validate 100 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step tables 200 python3 -m harness tables --backend cuda --max-seconds 150 --no-progress
 cp -r results "$work/results"
-tar -czf "$out/gpu.tar.gz" -C "$work" .
+# Images stay behind (the device tool returns files of at most 16 MiB): logs, JSON and tables travel.
+(cd "$work" && find . -name '*.log' -o -name '*.json' -o -name '*.txt' -o -name '*.md' -o -name '*.csv' -o -name '*.png' \
+   | grep -v '/img/' | tar -czf "$out/gpu.tar.gz" -T -)
 echo "== done"
