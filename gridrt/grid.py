@@ -142,8 +142,11 @@ _PAD_ABS = 1e-6
 the origin must still see the mesh strictly inside the box."""
 
 
-def _triangles(vertices, faces) -> np.ndarray:
-    """(F, vertex, axis) float64 corners of the triangles of vertices (V,3), faces (F,3), validated."""
+def check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (V,3) float64 vertices and (F,3) int64 faces; GridError naming what is wrong.
+
+    Only the vertices that faces use must be finite.
+    """
     v = np.asarray(vertices)
     f = np.asarray(faces)
     if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.number):
@@ -156,10 +159,17 @@ def _triangles(vertices, faces) -> np.ndarray:
         raise GridError(f"{len(f)} triangles do not fit the grid's uint32 triangle indices")
     if f.min() < 0 or f.max() >= len(v):
         raise GridError(f"face indices must lie in [0, {len(v)}), got range [{f.min()}, {f.max()}]")
-    tri = np.asarray(v, dtype=np.float64)[f]
-    if not np.all(np.isfinite(tri)):
+    v = np.asarray(v, dtype=np.float64)
+    bad = ~np.all(np.isfinite(v), axis=1)
+    if bad.any() and bad[f].any():
         raise GridError("triangle vertices must be finite")
-    return tri
+    return v, np.asarray(f, dtype=np.int64)
+
+
+def _triangles(vertices, faces) -> np.ndarray:
+    """(F, vertex, axis) float64 corners of the triangles of vertices (V,3), faces (F,3), validated."""
+    v, f = check_mesh(vertices, faces)
+    return v[f]
 
 
 def _boxes(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -40,7 +40,7 @@ import numpy as np
 
 from . import backend as _backend
 from . import grid as _grid
-from .grid import Grid, GridError, GridStats, resolve_resolution
+from .grid import Grid, GridError, GridStats, check_mesh, resolve_resolution
 
 import drjit as dr  # noqa: E402  (after gridrt.backend, which points Dr.Jit at a usable libLLVM)
 
@@ -79,23 +79,8 @@ class DeviceMesh:
 
 def _validate(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
     """(V,3) float64 and (F,3) uint32 host copies, with ``gridrt.grid``'s checks and messages."""
-    v = np.asarray(vertices)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.number):
-        raise GridError(f"vertices must be a (V, 3) array of numbers, got shape {v.shape} dtype {v.dtype}")
-    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
-        raise GridError(f"faces must be a (F, 3) integer array, got shape {f.shape} dtype {f.dtype}")
-    if len(f) == 0:
-        raise GridError("cannot build a grid over no triangles")
-    if len(f) > _UINT32_MAX:
-        raise GridError(f"{len(f)} triangles do not fit the grid's uint32 triangle indices")
-    if f.min() < 0 or f.max() >= len(v):
-        raise GridError(f"face indices must lie in [0, {len(v)}), got range [{f.min()}, {f.max()}]")
-    v = np.asarray(v, dtype=np.float64)
-    bad = ~np.all(np.isfinite(v), axis=1)
-    if bad.any() and bad[f].any():      # only the vertices that faces use must be finite
-        raise GridError("triangle vertices must be finite")
-    return v, np.asarray(f, dtype=np.uint32)
+    v, f = check_mesh(vertices, faces)
+    return v, f.astype(np.uint32)
 
 
 def upload_mesh(vertices, faces, backend: str | None = None) -> DeviceMesh:

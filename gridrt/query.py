@@ -14,11 +14,10 @@ MODES = ("first", "any", "all")
 
 @dataclass
 class Hits:
-    """Result of ``intersect``. For mode 'first'/'any' every array is (R,); for 'all' t/tri/u/v are
-    (R, max_hits), ordered by t, padded with inf / -1 / 0, and ``count`` (R,) gives the number of
-    hits per ray (``count`` may exceed max_hits; only the closest max_hits are kept).
-    For 'any', t/tri/u/v are those of *some* hit, not necessarily the closest... they are not
-    computed: t is inf, tri -1 (use 'first' for them)."""
+    """Result of ``intersect``. For mode 'first' every array is (R,): the closest hit. For 'any'
+    only ``hit`` is meaningful (occlusion; t is inf, tri -1, u = v = 0). For 'all' t/tri/u/v are
+    (R, max_hits), ordered by t, padded with inf / -1 / 0, and ``count`` (R,) is the number of
+    crossings per ray (it may exceed max_hits; the closest max_hits are kept)."""
     hit: np.ndarray
     t: np.ndarray
     tri: np.ndarray

@@ -30,9 +30,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
-import platform
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -195,24 +192,9 @@ class Tracer:
 
 def sphere(level: int = 3, radius: float = 1.0, centre=(0.0, 0.0, 0.0)):
     """A closed subdivided icosahedron: vertices (V, 3) float32, faces (20 * 4^level, 3) int32."""
-    t = (1.0 + 5 ** 0.5) / 2.0
-    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
-                  [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], np.float64)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], np.int64)
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    for _ in range(level):
-        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
-        mid = v[uniq[:, 0]] + v[uniq[:, 1]]
-        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        m = inv.reshape(3, -1).T + len(v)
-        v = np.concatenate([v, mid])
-        a, b, c = f[:, 0], f[:, 1], f[:, 2]
-        f = np.concatenate([np.stack([a, m[:, 0], m[:, 2]], 1), np.stack([b, m[:, 1], m[:, 0]], 1),
-                            np.stack([c, m[:, 2], m[:, 1]], 1), m])
-    return (v * radius + np.asarray(centre, np.float64)).astype(np.float32), f.astype(np.int32)
+    import trimesh
+    m = trimesh.creation.icosphere(subdivisions=level, radius=radius)
+    return (m.vertices + np.asarray(centre, np.float64)).astype(np.float32), m.faces.astype(np.int32)
 
 
 def plane(n: int = 12, x: float = 0.0, size: float = 12.0):
@@ -1096,23 +1078,8 @@ def headline(tables: list[Table]) -> list[str]:
 
 
 def _device(backend: str) -> str:
-    if backend == "cuda":
-        try:
-            name = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True,
-                                  text=True, timeout=10).stdout.strip().splitlines()[0]
-        except (OSError, subprocess.SubprocessError, IndexError):
-            name = "unknown GPU"
-        return f"CUDA backend on {name}"
-    cpu = platform.processor() or "CPU"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"LLVM backend on {os.cpu_count()} threads of {cpu}"
+    from gridrt.backend import device_name
+    return f"{backend.upper()} backend on {device_name(backend)}"
 
 
 def report(tables: list[Table], backend: str, command: str, seconds: float) -> str:

@@ -2,30 +2,16 @@
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 from gridrt import Camera, Light, Material, Scene
 
 
 def icosphere(level: int, radius: float = 1.0, centre=(0.0, 0.0, 0.0)):
-    """Vertices (V,3) on the sphere and faces (F,3) of a subdivided icosahedron (20 * 4^level faces)."""
-    t = (1.0 + 5 ** 0.5) / 2.0
-    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
-                  [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], np.float64)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], np.int64)
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    for _ in range(level):
-        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
-        mid = v[uniq[:, 0]] + v[uniq[:, 1]]
-        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        m = inv.reshape(3, -1).T + len(v)  # midpoints of edges (01, 12, 20)
-        v = np.concatenate([v, mid])
-        a, b, c = f[:, 0], f[:, 1], f[:, 2]
-        f = np.concatenate([np.stack([a, m[:, 0], m[:, 2]], 1), np.stack([b, m[:, 1], m[:, 0]], 1),
-                            np.stack([c, m[:, 2], m[:, 1]], 1), m])
-    return (v * radius + np.asarray(centre)).astype(np.float32), f.astype(np.int32)
+    """Vertices (V,3) on the sphere and outward-wound faces (F,3) of a subdivided icosahedron
+    (20 * 4^level faces)."""
+    m = trimesh.creation.icosphere(subdivisions=level, radius=radius)
+    return (m.vertices + np.asarray(centre)).astype(np.float32), m.faces.astype(np.int32)
 
 
 def quad(corner, edge_a, edge_b):

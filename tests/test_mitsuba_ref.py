@@ -22,37 +22,12 @@ VARIANT = os.environ.get("GRIDRT_MITSUBA_VARIANT", "llvm_ad_rgb")
 # geometry
 # ---------------------------------------------------------------------------------------------
 def icosphere(level: int, radius: float = 1.0):
-    """Unit icosahedron subdivided ``level`` times and projected on the sphere.
-
-    Returns vertices (V, 3) float32, faces (F, 3) int32 wound with outward cross products, and the
-    outward unit normals (V, 3) float32.
-    """
-    t = (1 + 5 ** 0.5) / 2
-    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
-         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
-    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
-         [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]]
-    verts = [np.asarray(p, np.float64) / np.linalg.norm(p) for p in v]
-    faces = np.asarray(f)
-    for _ in range(level):
-        cache: dict[tuple[int, int], int] = {}
-
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = verts[a] + verts[b]
-                verts.append(m / np.linalg.norm(m))
-                cache[key] = len(verts) - 1
-            return cache[key]
-
-        new = []
-        for a, b, c in faces:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            new += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
-        faces = np.asarray(new)
-    n = np.asarray(verts)
-    return (n * radius).astype(np.float32), faces.astype(np.int32), n.astype(np.float32)
+    """Subdivided icosahedron on the sphere: vertices (V, 3) float32, faces (F, 3) int32 wound with
+    outward cross products, and the outward unit normals (V, 3) float32."""
+    import trimesh
+    m = trimesh.creation.icosphere(subdivisions=level, radius=radius)
+    v = m.vertices.astype(np.float32)
+    return v, m.faces.astype(np.int32), (m.vertices / np.linalg.norm(m.vertices, axis=1, keepdims=True)).astype(np.float32)
 
 
 def quad(centre, u, v):
