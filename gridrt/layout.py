@@ -164,7 +164,7 @@ class TextureStorage:
         check_storable(scene, _np_dtype(t.StoreFloat))
         rec = _records(scene, grid, _np_dtype(t.StoreFloat))
         self.dev = {}
-        self._bytes = {}
+        self.bytes = 0
         store = _np_dtype(t.StoreFloat)
         self.dev['tri'] = self._texture(rec["triangles"], store, t.Texture2)
         self.dev['nrm'] = self._texture(rec["normals"], store, t.Texture2) if "normals" in rec else None
@@ -175,7 +175,6 @@ class TextureStorage:
         self.dev['refs'] = self._texture(np.stack([r & 0xFFFF, r >> 16], axis=1), np.float32, t.m.Texture2f)
         self.dev['fmat'] = self._texture(rec["face_material"][:, None], np.float32, t.m.Texture2f)
         self.dev['mat'] = self._texture(rec["materials"], _np_dtype(t.Float), _texture_of(t.Float, t.m))
-        self.bytes = sum(self._bytes.values())
 
     def _texture(self, rows: np.ndarray, dtype, Texture):
         """(N, C) rows -> (texture, width, height); row k sits at texel (k % W, k // W)."""
@@ -184,7 +183,7 @@ class TextureStorage:
         height = (n + width - 1) // width
         data = np.zeros((height * width, ch), dtype)
         data[:n] = rows
-        self._bytes[id(data)] = data.nbytes
+        self.bytes += data.nbytes
         tensor = _tensor_of(Texture, self.t.m)(data.reshape(height, width, ch))
         tex = Texture(tensor, use_accel=self.use_accel, filter_mode=dr.FilterMode.Nearest,
                       wrap_mode=dr.WrapMode.Clamp)
