@@ -149,8 +149,11 @@ class Traverser:
 
     # -- queries ---------------------------------------------------------------------------------
     @dr.syntax
-    def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
+    def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True, count=False):
         """Closest hit: (hit Bool, t Float, tri UInt32 (INVALID on miss), u, v).
+
+        count=True appends the work per ray: triangles tested and cells stepped (UInt32 each);
+        it is compiled in only then.
 
         One loop whose every iteration either tests the next triangle of the current cell or, for
         rays whose cell is exhausted, steps to the next cell: lanes of a SIMD packet or a warp stay
@@ -168,6 +171,8 @@ class Traverser:
         best_tri = m.UInt32(INVALID)
         best_u = F(0)
         best_v = F(0)
+        tested = m.UInt32(0)
+        stepped = m.UInt32(0)
         k, end = self.s.cell(self._cell_index(cell), search)
         while search:
             if k < end:
@@ -180,13 +185,18 @@ class Traverser:
                 best_u = dr.select(hit, u, best_u)
                 best_v = dr.select(hit, v, best_v)
                 k += 1
+                if count:
+                    tested += 1
             else:
                 t_exit = self._exit(tbase, tnext)
                 cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
                 search &= (best_t > t_exit) & (t_exit <= t1) & inside
                 k, end = self.s.cell(self._cell_index(cell), search)
+                if count:
+                    stepped += 1
         found = best_tri != INVALID
-        return found, dr.select(found, best_t, dr.inf), best_tri, best_u, best_v
+        out = (found, dr.select(found, best_t, dr.inf), best_tri, best_u, best_v)
+        return out + (tested, stepped) if count else out
 
     @dr.syntax
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):

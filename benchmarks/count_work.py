@@ -1,0 +1,52 @@
+"""Count the work of primary rays before tuning: triangles tested and cells stepped per ray, and
+how busy SIMD lanes stay (mean over max iterations in packets of --lanes rays).
+
+    python benchmarks/count_work.py [--scene Bunny] [--grid 40 80 auto] [--intersector moller]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def main(argv=None) -> int:
+    import gridrt
+    from gridrt.sceneio import load_scene
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scene", default="Bunny")
+    ap.add_argument("--grid", nargs="+", default=["40", "80", "auto"])
+    ap.add_argument("--intersector", default="moller")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--lanes", type=int, default=8)
+    ap.add_argument("--backend", choices=("llvm", "cuda"))
+    a = ap.parse_args(argv)
+    scene = load_scene(os.path.join(ROOT, "scenes", f"{a.scene}.toml"), width=a.width, height=a.height)
+    o, d = scene.camera.primary_rays()
+    print(f"{scene.name}: {scene.num_triangles:,} triangles, {len(o):,} primary rays")
+    print(f"{'grid':<14} {'rays in grid':>12} {'tris/ray':>9} {'cells/ray':>10} {'iterations':>10} {'lane use':>9}")
+    for g in a.grid:
+        q = gridrt.HitQuery(scene, a.intersector, grid="auto" if g == "auto" else int(g), backend=a.backend)
+        t = q.types
+        O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
+        D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
+        *_, tested, stepped = q.traverser.closest(O, D, count=True)
+        tested, stepped = tested.numpy(), stepped.numpy()
+        iters = tested + stepped
+        inside = iters > 0
+        n = len(iters) // a.lanes * a.lanes
+        packets = iters[:n].reshape(-1, a.lanes)
+        use = packets.sum() / max(1, (packets.max(axis=1) * a.lanes).sum())
+        print(f"{'x'.join(map(str, q.grid.stats.resolution)):<14} {inside.mean():>12.2f} {tested[inside].mean():>9.1f} "
+              f"{stepped[inside].mean():>10.1f} {iters[inside].mean():>10.1f} {use:>9.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
