@@ -179,8 +179,7 @@ class Shader:
         A wavefront: level k holds every ray of depth k with its pixel and weight. count: optional
         dict accumulating rays per kind on the host.
         """
-        t, m = self.t, self.t.m
-        V, F, U = t.Vec3, t.Float, m.UInt32
+        V, F, U = self.t.Vec3, self.t.Float, self.t.m.UInt32
         n = dr.width(o)
         image = dr.zeros(V, n)
         pixel = dr.arange(U, n)
@@ -208,7 +207,7 @@ class Shader:
                     continue
                 g = lambda x: dr.gather(type(x), x, idx)
                 ndg = g(nd)
-                parts.append((g(pixel), self.offset(g(h.p), g(h.ng), ndg), ndg, g(weight) * g(F(w) + dr.zeros(F, dr.width(mask)))))
+                parts.append((g(pixel), self.offset(g(h.p), g(h.ng), ndg), ndg, g(weight) * g(w)))
             if not parts:
                 break
             pixel, o, d, weight = (_concat([p[i] for p in parts]) for i in range(4))
@@ -231,6 +230,6 @@ def _concat(arrays):
     offset = 0
     for a in arrays:
         w = dr.width(a)
-        dr.scatter(out, a, dr.arange(type(dr.zeros(dr.uint32_array_t(type(first)))), w) + offset)
+        dr.scatter(out, a, dr.arange(dr.uint32_array_t(type(first)), w) + offset)
         offset += w
     return out
