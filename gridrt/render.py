@@ -24,7 +24,8 @@ class Renderer:
     the scene's; general: compile every effect even where the scene does not use it.
 
     ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
-    frame's wall and kernel seconds, and the rays of the last counted frame by kind.
+    frame's wall and kernel seconds, and (after ``count_rays()``, or any ray-tree frame) the rays
+    of a frame by kind.
     """
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
@@ -141,6 +142,17 @@ class Renderer:
         # One kernel for all three channels: reducing an unevaluated channel would re-trace it.
         dr.eval(L)
         return type(L)(*[dr.block_sum(L[i], n) * (1.0 / n) for i in range(3)])
+
+    def count_rays(self) -> dict[str, int]:
+        """Rays one frame casts, by kind (primary, shadow, reflection, refraction), from an
+        instrumented frame traced apart from the timed one; also kept in ``stats['rays']``."""
+        if self.scene.ray_tree == "tree":
+            self.render()
+            return self.stats["rays"]
+        o, d = self._rays(self.spp)
+        _, counts = self.shader().trace_list(o, d, count=True)
+        self.stats["rays"] = {k: int(dr.sum(v)[0]) for k, v in counts.items()}
+        return self.stats["rays"]
 
     def render(self) -> np.ndarray:
         """One frame: (H, W, 3) float32 linear RGB."""

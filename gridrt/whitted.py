@@ -117,6 +117,13 @@ class Shader:
             out += dr.select(lit, colour * intensity * (shadow / r2), 0.0)
         return out
 
+    def shadow_rays(self, h: Hit, active):
+        """How many shadow rays ``local`` casts at h: one per light in front of the surface (UInt32)."""
+        n = self.t.m.UInt32(0)
+        for pos, _ in self.lights:
+            n += self.t.m.UInt32(active & (dr.dot(h.n, pos - h.p) > 0))
+        return n
+
     @staticmethod
     def reflect(d, n):
         return d - 2.0 * dr.dot(d, n) * n
@@ -136,14 +143,21 @@ class Shader:
 
     # -- the ray list (the paper's) ---------------------------------------------------------------
     @dr.syntax
-    def trace_list(self, o, d, active=True):
-        """Radiance (Vec3) along primary rays o + t d (unit d), following one secondary ray per hit."""
+    def trace_list(self, o, d, active=True, count=False):
+        """Radiance (Vec3) along primary rays o + t d (unit d), following one secondary ray per hit.
+
+        count=True also returns the rays each lane cast, by kind (dict of UInt32), compiled in
+        only then.
+        """
         t, m = self.t, self.t.m
         V, F = t.Vec3, t.Float
         radiance = V(0)
         weight = F(1)
         depth = m.UInt32(0)
         alive = m.Bool(active)
+        shadow = m.UInt32(0)
+        reflection = m.UInt32(0)
+        refraction = m.UInt32(0)
         if self.bounces:
             while alive:
                 hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, alive)
@@ -151,8 +165,11 @@ class Shader:
                 alive &= hit
                 h = self.surface(tri, u, v, d, alive)
                 radiance += dr.select(alive, self.local(h, d, alive) * weight, 0.0)
+                if count:
+                    shadow += self.shadow_rays(h, alive)
                 nd = V(d)
                 w = F(0)
+                mirror = m.Bool(False)
                 if self.features["reflection"]:
                     mirror = h.mat.kr > 0
                     nd = dr.select(mirror, self.reflect(d, h.n), nd)
@@ -163,6 +180,9 @@ class Shader:
                     w = dr.select(glass, 1.0 - h.mat.opacity, w)
                 depth += 1
                 alive &= (w > 0) & (depth <= self.max_depth)
+                if count:
+                    reflection += m.UInt32(alive & mirror)
+                    refraction += m.UInt32(alive & ~mirror)
                 o = self.offset(h.p, h.ng, nd)
                 d = nd
                 weight *= w
@@ -170,7 +190,11 @@ class Shader:
             hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, alive)
             h = self.surface(tri, u, v, d, hit)
             radiance = dr.select(hit, self.local(h, d, hit), self.background)
-        return radiance
+            if count:
+                shadow = self.shadow_rays(h, hit)
+        counts = {"primary": dr.full(m.UInt32, 1, dr.width(o)), "shadow": shadow,
+                  "reflection": reflection, "refraction": refraction}
+        return (radiance, counts) if count else radiance
 
     # -- the full ray tree -------------------------------------------------------------------------
     def trace_tree(self, o, d, count=None):
@@ -190,6 +214,7 @@ class Shader:
                 break
             hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, True)
             h = self.surface(tri, u, v, d, hit)
+            kinds["shadow"] = kinds.get("shadow", 0) + int(dr.sum(self.shadow_rays(h, hit))[0])
             contrib = dr.select(hit, self.local(h, d, hit), self.background) * weight
             dr.scatter_add(image, contrib, pixel)
             if level == self.max_depth or not self.bounces:

@@ -171,3 +171,15 @@ def test_cuda_without_gpu_is_a_clear_error():
         pytest.skip("a GPU is present")
     with pytest.raises(gridrt.BackendError, match="cuda"):
         Renderer(all_effects_scene(8, 6), "gpu-ii", backend="cuda")
+
+
+def test_ray_counts_by_kind_agree_between_list_and_tree():
+    scene = all_effects_scene(32, 24)
+    lst = Renderer(scene, "gpu-ii", backend="llvm").count_rays()
+    tree = Renderer(scene.replace(ray_tree="tree"), "gpu-ii", backend="llvm").count_rays()
+    assert lst == tree
+    assert lst["primary"] == 32 * 24
+    assert 0 < lst["shadow"] <= len(scene.lights) * 32 * 24 * (scene.max_depth + 1)
+    assert lst["reflection"] > 0 and lst["refraction"] > 0
+    diffuse = Renderer(diffuse_only_scene(), "gpu-ii", backend="llvm").count_rays()
+    assert diffuse["reflection"] == diffuse["refraction"] == 0
