@@ -2,6 +2,7 @@
 
     python benchmarks/bench_variants.py [--scene scenes/Pri_V.toml] [--backend cuda|llvm] [--frames 20]
         [--save DIR]   # also write each variant's image as DIR/<scene>-<variant>.npy
+        [--general]    # also time the kernel with every effect compiled in (variant+all)
 
 Prints one line per variant: grid, median frame ms and fps, median kernel ms, frame/kernel ratio.
 """
@@ -14,9 +15,9 @@ import sys
 import numpy as np
 
 
-def bench(scene, variant, backend=None, frames=20, warmup=3):
+def bench(scene, variant, backend=None, frames=20, warmup=3, general=False):
     from gridrt import Renderer
-    r = Renderer(scene, variant, backend=backend)
+    r = Renderer(scene, variant, backend=backend, general=general)
     img = None
     for _ in range(warmup):
         img = r.render()
@@ -40,6 +41,8 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     p.add_argument("--save")
+    p.add_argument("--general", action="store_true",
+                   help="also time each variant with every effect compiled in (not only the scene's)")
     a = p.parse_args(argv)
     over = {k: getattr(a, k) for k in ("width", "height") if getattr(a, k)}
     scene = load_scene(a.scene, **over)
@@ -52,6 +55,10 @@ def main(argv=None) -> int:
         r, img, wall, kern = bench(scene, v, vb, a.frames)
         print(f"{v:<11} {vb:<7} {'x'.join(map(str, r.grid.stats.resolution)):<10} {wall * 1e3:>9.2f} {1 / wall:>8.1f} "
               f"{kern * 1e3:>10.2f} {wall / kern if kern else float('nan'):>12.2f}", flush=True)
+        if a.general:
+            rg, _, gwall, gkern = bench(scene, v, vb, a.frames, general=True)
+            print(f"{v + '+all':<11} {vb:<7} {'x'.join(map(str, rg.grid.stats.resolution)):<10} {gwall * 1e3:>9.2f} "
+                  f"{1 / gwall:>8.1f} {gkern * 1e3:>10.2f} {gwall / gkern if gkern else float('nan'):>12.2f}", flush=True)
         if a.save:
             os.makedirs(a.save, exist_ok=True)
             np.save(os.path.join(a.save, f"{scene.name}-{v}.npy"), img)
