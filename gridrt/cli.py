@@ -8,7 +8,8 @@ import sys
 from . import variants
 
 
-def _grid_arg(text: str):
+def grid_arg(text: str):
+    """argparse type of a grid spec on the command line: 'auto', N or NX,NY,NZ (also NXxNYxNZ)."""
     if text == "auto":
         return "auto"
     parts = text.lower().replace("x", ",").split(",")
@@ -46,14 +47,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", required=True, help="output image (.png or .exr)")
     r.add_argument("--variant", default="gpu-ii", choices=variants.NAMES)
     r.add_argument("--backend", choices=("cuda", "llvm"))
-    r.add_argument("--grid", type=_grid_arg, help="'auto', N or NX,NY,NZ (default: the scene's)")
+    r.add_argument("--grid", type=grid_arg, help="'auto', N or NX,NY,NZ (default: the scene's)")
     r.add_argument("--spp", type=_positive, help="n: n x n samples per pixel (default: the scene's)")
     r.add_argument("--width", type=_positive)
     r.add_argument("--height", type=_positive)
     r.add_argument("--frames", type=_positive, default=1, help="render this many frames and report the median")
     i = sub.add_parser("info", help="print a scene's row of the paper's Tables II-IV and its grid's stats")
     i.add_argument("scenes", nargs="+", help="scene files (.toml)")
-    i.add_argument("--grid", type=_grid_arg, help="grid spec (default: the scene's)")
+    i.add_argument("--grid", type=grid_arg, help="grid spec (default: the scene's)")
     return p
 
 

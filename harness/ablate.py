@@ -465,15 +465,12 @@ def summarise(results: dict[str, list[dict]]) -> list[str]:
 
 
 def _grid_arg(text: str):
-    if text == "auto":
-        return "auto"
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"grid must be 'auto' or a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"grid must be positive, got {n}")
-    return n
+    """'auto' or n (the sweeps are over cubic grids, as the paper's)."""
+    from gridrt.cli import grid_arg
+    value = grid_arg(text)
+    if isinstance(value, tuple):
+        raise argparse.ArgumentTypeError(f"ablate sweeps cubic grids: give 'auto' or n, got {text!r}")
+    return value
 
 
 def _parser() -> argparse.ArgumentParser:

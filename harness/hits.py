@@ -91,16 +91,9 @@ def load(name_or_path: str, **overrides):
 
 
 def _grid_arg(text: str):
-    if text in ("auto", "scene"):
-        return text
-    parts = text.lower().replace("x", ",").split(",")
-    try:
-        vals = [int(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"grid must be 'scene', 'auto', N or NX,NY,NZ, got {text!r}") from None
-    if len(vals) not in (1, 3) or min(vals) < 1:
-        raise argparse.ArgumentTypeError(f"grid must be 'scene', 'auto', N or NX,NY,NZ, got {text!r}")
-    return vals[0] if len(vals) == 1 else tuple(vals)
+    """'scene' (the file's grid), or a grid spec as ``gridrt render --grid`` takes it."""
+    from gridrt.cli import grid_arg
+    return text if text == "scene" else grid_arg(text)
 
 
 def _intersectors(text: str) -> list[str]:
