@@ -15,17 +15,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gridrt.grid import build_grid  # noqa: E402
+from gridrt.sceneio import read_obj  # noqa: E402
 
-MESHES = Path("/work/shared/meshes")
+MESHES = Path(__file__).resolve().parents[1] / "scenes" / "meshes"
 
 
 def load_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (V,3) float32, faces (F,3) int64) from the v/f lines of a triangle OBJ."""
-    lines = path.read_text().splitlines()
-    v = np.array([ln.split()[1:4] for ln in lines if ln.startswith("v ")], dtype=np.float32)
-    f = np.array([[w.split("/")[0] for w in ln.split()[1:4]] for ln in lines if ln.startswith("f ")],
-                 dtype=np.int64) - 1
-    return v, f
+    """(vertices (V,3) float32, faces (F,3) int32) of a shipped mesh."""
+    mesh = read_obj(str(path))
+    return mesh.vertices, mesh.faces
 
 
 def subdivide(vertices: np.ndarray, faces: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -60,9 +58,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-large", action="store_true", help="skip the ~1M-triangle scene")
     args = ap.parse_args()
-    dragon = load_obj(MESHES / "dragon.obj")
+    dragon = load_obj(MESHES / "dragon.obj.gz")
     bench("Dragon", *dragon, 92, args.repeat)
-    bench("Bunny", *load_obj(MESHES / "stanford-bunny.obj"), "auto", args.repeat)
+    bench("Bunny", *load_obj(MESHES / "stanford-bunny.obj.gz"), "auto", args.repeat)
     bench("Dragon", *dragon, "auto", args.repeat)
     if not args.no_large:
         bench("Dragon subdivided 3x3", *subdivide(*dragon, 3), "auto", max(1, args.repeat // 2))

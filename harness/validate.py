@@ -37,7 +37,7 @@ def _scene_paths(names: list[str] | None) -> list[str]:
     return out
 
 
-def _size(path: str, width: int | None) -> tuple[int | None, int | None]:
+def size_at_width(path: str, width: int | None) -> tuple[int | None, int | None]:
     """(width, height) keeping the file's aspect ratio; (None, None) keeps the file's size."""
     if width is None:
         return None, None
@@ -130,7 +130,7 @@ def main(argv=None) -> int:
         name = os.path.splitext(os.path.basename(path))[0]
         scene_dir = os.path.join(out_root, name)
         os.makedirs(scene_dir, exist_ok=True)
-        w, h = _size(path, width)
+        w, h = size_at_width(path, width)
         try:
             scene = load_scene(path, width=w, height=h)
             t0 = time.perf_counter()

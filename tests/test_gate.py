@@ -20,16 +20,10 @@ import pytest
 
 import gridrt
 
-Renderer = getattr(gridrt, "Renderer", None)
-try:
-    from gridrt.sceneio import load_scene
-except ImportError:  # the scene reader is not there yet
-    load_scene = None
-
-pytestmark = pytest.mark.skipif(Renderer is None or load_scene is None,
-                                reason="gridrt.Renderer / gridrt.sceneio.load_scene not available yet")
-
-from harness import gate  # noqa: E402
+from gridrt import Renderer
+from gridrt.sceneio import load_scene
+from harness import gate
+from harness.validate import size_at_width
 from harness import mitsuba_ref as mr  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -45,21 +39,9 @@ def _stem(path: str) -> str:
     return os.path.splitext(os.path.basename(path))[0]
 
 
-def _size(path: str, width: int = WIDTH) -> tuple[int, int]:
-    """(width, height) at ``width`` pixels, keeping the file's aspect ratio."""
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib
-    with open(path, "rb") as fh:
-        render = tomllib.load(fh).get("render", {})
-    w0, h0 = int(render.get("width", 640)), int(render.get("height", 480))
-    return width, max(1, round(width * h0 / w0))
-
-
 @functools.lru_cache(maxsize=None)
 def scene_at_ci_size(path: str):
-    w, h = _size(path)
+    w, h = size_at_width(path, WIDTH)
     return load_scene(path, width=w, height=h)
 
 
@@ -102,10 +84,7 @@ def test_gate_passes(path, variant):
 # the gate must reject broken renders
 # ---------------------------------------------------------------------------------------------
 def _scene_path(name):
-    path = os.path.join(ROOT, "scenes", f"{name}.toml")
-    if not os.path.exists(path):
-        pytest.skip(f"scenes/{name}.toml is missing")
-    return path
+    return os.path.join(ROOT, "scenes", f"{name}.toml")
 
 
 def _must_fail(result, what):

@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 from gridrt import grid as grid_mod
 from gridrt.grid import Grid, GridError, GridStats, build_grid, grid_bounds, resolve_resolution
 
-BUNNY = Path("/work/shared/meshes/stanford-bunny.obj")
+BUNNY = Path(__file__).resolve().parents[1] / "scenes" / "meshes" / "stanford-bunny.obj.gz"
 
 
 # -- reference: every (cell, triangle) pair through a plain separating axis test ---------------------
@@ -78,19 +78,11 @@ def assert_matches_brute_force(vertices, faces, spec, bounds=None) -> Grid:
 
 # -- meshes ------------------------------------------------------------------------------------------
 
-def load_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    lines = path.read_text().splitlines()
-    v = np.array([ln.split()[1:4] for ln in lines if ln.startswith("v ")], dtype=np.float32)
-    f = np.array([[w.split("/")[0] for w in ln.split()[1:4]] for ln in lines if ln.startswith("f ")],
-                 dtype=np.int64) - 1
-    return v, f
-
-
 @pytest.fixture(scope="module")
 def bunny():
-    if not BUNNY.exists():
-        pytest.skip(f"{BUNNY} not present")
-    return load_obj(BUNNY)
+    from gridrt.sceneio import read_obj
+    mesh = read_obj(str(BUNNY))   # the project's own copy: the test must run wherever the project does
+    return mesh.vertices, mesh.faces
 
 
 # Dyadic box and lattice: every coordinate, cell plane and SAT product is exact in float64, so

@@ -13,22 +13,15 @@ import gridrt
 from harness.hits import find_scene, hit_agreement
 from harness.rays import primary_rays, random_rays
 
-pytestmark = [pytest.mark.skipif(getattr(gridrt, "intersect", None) is None,
-                                 reason="gridrt.intersect is not available yet"),
-              pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 INTERSECTORS = ("moller", "classic", "watertight")
 
 
 @pytest.fixture(scope="module")
 def bunny():
-    pytest.importorskip("embreex")
-    try:
-        path = find_scene("bunny")
-        from gridrt.sceneio import load_scene
-    except (FileNotFoundError, ImportError) as e:
-        pytest.skip(f"the Bunny scene is not available: {e}")
-    scene = load_scene(path)
+    from gridrt.sceneio import load_scene
+    scene = load_scene(find_scene("bunny"))
     from harness.embree_ref import EmbreeReference
 
     embree = EmbreeReference(scene)

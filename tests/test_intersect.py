@@ -30,8 +30,7 @@ import gridrt
 from harness.bruteforce import ReferenceHits, intersect_bruteforce
 from harness.rays import axis_rays, edge_rays, nonfinite_rays, random_rays, random_soup
 
-intersect = getattr(gridrt, "intersect", None)
-pytestmark = pytest.mark.skipif(intersect is None, reason="gridrt.intersect is not available yet")
+intersect = gridrt.intersect
 
 INTERSECTORS = ("moller", "classic", "watertight")
 EDGE_EPS = 1e-4      # barycentric band treated as ambiguous for float32 engines

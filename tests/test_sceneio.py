@@ -11,7 +11,7 @@ import pytest
 from gridrt import SceneError
 from gridrt.sceneio import load_scene, read_mtl, read_obj, smooth_normals
 
-DRAGON = "/work/shared/meshes/dragon.obj"
+DRAGON = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes", "meshes", "dragon.obj.gz")
 
 
 def write(folder, name: str, text: str | bytes) -> str:
@@ -154,7 +154,6 @@ def test_obj_empty_file_is_an_empty_mesh(tmp_path):
     assert m.faces.shape == (0, 3) and m.group_names == []
 
 
-@pytest.mark.skipif(not os.path.exists(DRAGON), reason="dragon mesh not present")
 def test_dragon_loads_fast():
     t0 = time.perf_counter()
     m = read_obj(DRAGON)
