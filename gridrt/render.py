@@ -95,7 +95,7 @@ class Renderer:
         aspect = cam.width / cam.height
         vec = lambda a: [float(x) for x in a]
         return {"eye": vec(cam.eye), "right": vec(r * th * aspect), "up": vec(u * th), "forward": vec(f),
-                "size": [float(cam.width), float(cam.height)], "inv_size": [1.0 / cam.width, 1.0 / cam.height]}
+                "inv_size": [1.0 / cam.width, 1.0 / cam.height]}
 
     def _camera(self, inputs) -> dict:
         if inputs["opaque"] is not None:
