@@ -2,6 +2,8 @@
 how busy SIMD lanes stay (mean over max iterations in packets of --lanes rays).
 
     python benchmarks/count_work.py [--scene Bunny] [--grid 40 80 auto] [--intersector moller]
+
+Each grid is counted with the plain 3D-DDA and with empty-space skipping (``skip_empty``).
 """
 from __future__ import annotations
 
@@ -30,9 +32,11 @@ def main(argv=None) -> int:
     scene = load_scene(os.path.join(ROOT, "scenes", f"{a.scene}.toml"), width=a.width, height=a.height)
     o, d = scene.camera.primary_rays()
     print(f"{scene.name}: {scene.num_triangles:,} triangles, {len(o):,} primary rays")
-    print(f"{'grid':<14} {'rays in grid':>12} {'tris/ray':>9} {'cells/ray':>10} {'iterations':>10} {'lane use':>9}")
-    for g in a.grid:
-        q = gridrt.HitQuery(scene, a.intersector, grid="auto" if g == "auto" else int(g), backend=a.backend)
+    print(f"{'grid':<14} {'skip':<5} {'rays in grid':>12} {'tris/ray':>9} {'cells/ray':>10} {'iterations':>10} "
+          f"{'lane use':>9}")
+    for g, skip in ((g, skip) for g in a.grid for skip in (False, True)):
+        q = gridrt.HitQuery(scene, a.intersector, grid="auto" if g == "auto" else int(g), backend=a.backend,
+                            skip_empty=skip)
         t = q.types
         O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
         D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
@@ -43,7 +47,7 @@ def main(argv=None) -> int:
         n = len(iters) // a.lanes * a.lanes
         packets = iters[:n].reshape(-1, a.lanes)
         use = packets.sum() / max(1, (packets.max(axis=1) * a.lanes).sum())
-        print(f"{'x'.join(map(str, q.grid.stats.resolution)):<14} {inside.mean():>12.2f} {tested[inside].mean():>9.1f} "
+        print(f"{'x'.join(map(str, q.grid.stats.resolution)):<14} {'on' if skip else 'off':<5} {inside.mean():>12.2f} {tested[inside].mean():>9.1f} "
               f"{stepped[inside].mean():>10.1f} {iters[inside].mean():>10.1f} {use:>9.2f}")
     return 0
 

@@ -234,6 +234,22 @@ class Grid:
         """``(start, stop)`` of cell ``c``'s triangles in ``tri_index``."""
         return int(self.cell_start[c]), int(self.cell_start[c + 1])
 
+    def empty_reach(self) -> np.ndarray:
+        """(nx*ny*nz,) uint32: how many cells a ray may advance from each cell in one step.
+
+        For an empty cell it is the chessboard distance d to the nearest cell holding a triangle:
+        the (2d-1)^3 block of cells centred on it is empty, so a ray inside the cell can jump to
+        where it leaves that block (``Traverser`` does). Cells with triangles, and the cells of a
+        grid without any, have 1.
+        """
+        nx, ny, nz = (int(r) for r in self.res)
+        empty = (np.diff(self.cell_start) == 0).reshape(nz, ny, nx)
+        if empty.all():
+            return np.ones(empty.size, np.uint32)
+        from scipy.ndimage import distance_transform_cdt
+        d = distance_transform_cdt(empty, metric="chessboard")
+        return np.maximum(d, 1).astype(np.uint32).reshape(-1)
+
 
 # -- build ------------------------------------------------------------------------------------------
 

@@ -7,7 +7,8 @@ filtering (hardware texture units on CUDA, emulated on LLVM). Textures hold floa
 32-bit indices travel as two exact 16-bit halves.
 
 Both expose the same fetches, in the compute precision of the variant:
-``triangle(i) -> (v0, v1, v2)``, ``normals(i) -> (n0, n1, n2)``, ``cell(c) -> (start, end)``,
+``triangle(i) -> (v0, v1, v2)``, ``normals(i) -> (n0, n1, n2)``, ``cell(c) -> (start, end)``
+(an empty cell gives ``(reach, 0)``, its ``Grid.empty_reach``),
 ``ref(k) -> triangle id``, ``face_material(i) -> material id``, ``material(m) -> MaterialRecord``.
 """
 from __future__ import annotations
@@ -101,7 +102,11 @@ def _records(scene: Scene, grid: Grid, store_dtype) -> dict[str, np.ndarray]:
         nrm[:, :, :3] = scene.normals.astype(np.float64)[scene.faces]
         out["normals"] = nrm.reshape(-1, 4)                     # (3F, 4): n0 | n1 | n2
     cs = grid.cell_start.astype(np.uint32)
-    out["cells"] = np.stack([cs[:-1], cs[1:]], axis=1)          # (C, 2) uint32: start, end
+    start, end = cs[:-1].copy(), cs[1:].copy()
+    empty = start == end
+    # An empty cell's record is (reach, 0): no triangle (start >= end), and how far a ray may jump.
+    start[empty], end[empty] = grid.empty_reach()[empty], 0
+    out["cells"] = np.stack([start, end], axis=1)               # (C, 2) uint32: start, end
     out["refs"] = grid.tri_index.astype(np.uint32)              # (R,)
     out["face_material"] = scene.material_ids.astype(np.uint32)  # (F,)
     out["materials"] = _material_table(scene)                   # (4M, 4)

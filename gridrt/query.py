@@ -98,7 +98,7 @@ class HitQuery:
     """A grid and device data built once for repeated ``run`` calls on the same geometry."""
 
     def __init__(self, scene_or_vf, intersector="moller", grid="auto", backend=None, precision="fp32",
-                 storage="gather"):
+                 storage="gather", skip_empty=True):
         from .grid import build_grid
         from .layout import STORAGES, Types
         from .scene import Material
@@ -118,7 +118,8 @@ class HitQuery:
             scene = Scene(np.asarray(v, np.float32), np.asarray(f, np.int32), [Material()], 0,
                           Camera([0, 0, 1], [0, 0, 0]), grid=1)
         self.storage = STORAGES[storage](scene, self.grid, self.types)
-        self.traverser = Traverser(self.storage, GridConstants.of(self.grid, self.types, GridConstants.opaque(self.grid, self.types)), intersector)
+        self.traverser = Traverser(self.storage, GridConstants.of(self.grid, self.types, GridConstants.opaque(self.grid, self.types)), intersector,
+                                   skip_empty)
 
     def run(self, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16) -> Hits:
         import drjit as dr

@@ -21,7 +21,8 @@ class Renderer:
 
     scene: a Scene; variant: a name of ``gridrt.variants.NAMES``; backend: 'cuda' | 'llvm' | None
     (the variant's own, else $GRIDRT_BACKEND, else CUDA when present); grid: a grid spec overriding
-    the scene's; general: compile every effect even where the scene does not use it.
+    the scene's; general: compile every effect even where the scene does not use it; skip_empty:
+    jump over blocks of empty cells (False: the paper's plain 3D-DDA, the same image).
 
     ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
     frame's wall and kernel seconds, and (after ``count_rays()``, or any ray-tree frame) the rays
@@ -29,7 +30,7 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
-                 spp=None, freeze=True):
+                 spp=None, freeze=True, skip_empty=True):
         if not isinstance(scene, Scene):
             raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -55,6 +56,7 @@ class Renderer:
         t1 = time.perf_counter()
         self.storage = STORAGES[self.variant.storage](scene, self.grid, self.types)
         self.general = general
+        self.skip_empty = bool(skip_empty)
         opaque = None
         if not self.variant.literals:
             V, F = self.types.Vec3, self.types.Float
@@ -85,7 +87,7 @@ class Renderer:
         opaque = inputs["opaque"]
         storage = bind(self.storage, inputs["dev"])
         gc = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
-        traverser = Traverser(storage, gc, self.variant.intersector)
+        traverser = Traverser(storage, gc, self.variant.intersector, self.skip_empty)
         return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general)
 
     def _camera_values(self) -> dict:

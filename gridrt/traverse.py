@@ -62,12 +62,14 @@ class Traverser:
     """Hit queries over one device grid.
 
     storage: a ``gridrt.layout`` storage; gc: GridConstants; intersector: a name of
-    ``gridrt.intersect.NAMES``.
+    ``gridrt.intersect.NAMES``; skip_empty: jump over blocks of empty cells (``Grid.empty_reach``)
+    instead of stepping through them one by one (the paper's plain 3D-DDA).
     """
 
-    def __init__(self, storage, gc: GridConstants, intersector: str):
+    def __init__(self, storage, gc: GridConstants, intersector: str, skip_empty: bool = True):
         self.s, self.gc, self.name = storage, gc, isect.check_name(intersector)
         self.t = storage.t
+        self.skip_empty = bool(skip_empty)
 
     # -- DDA set-up and stepping ---------------------------------------------------------------
     def _setup(self, o, d, tmin, tmax, active):
@@ -124,28 +126,54 @@ class Traverser:
         V = t.Vec3
         return (ok, F(tmin), F(tmax), m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step), F(t0))
 
-    @staticmethod
-    def _exit(tbase, tnext):
-        """Absolute t at which the ray leaves the current cell."""
-        return tbase + dr.minimum(dr.minimum(tnext.x, tnext.y), tnext.z)
-
     def _cell_index(self, c):
         nx, ny = self.gc.res[0], self.gc.res[1]
         return self.t.m.UInt32(c.x + nx * (c.y + ny * c.z))
 
-    def _advance(self, cell, tnext, tdelta, step):
-        """Step into the neighbour across the nearest cell wall; False once outside the grid."""
-        mx = (tnext.x <= tnext.y) & (tnext.x <= tnext.z)
-        my = ~mx & (tnext.y <= tnext.z)
-        mz = ~mx & ~my
+    def _reach(self, k, end):
+        """Cells the ray may advance from a cell whose record was (k, end) when first fetched.
+
+        An empty cell's record is (reach, 0) (``layout``); once its triangles are done, a cell
+        with triangles has k == end >= 1 and a reach of 1. None when skipping is off.
+        """
+        return dr.select(end == 0, self.t.m.Int32(k), 1) if self.skip_empty else None
+
+    def _advance(self, tbase, cell, tnext, tdelta, step, reach=None):
+        """Leave the current cell: (t_exit, cell, tnext, inside).
+
+        With reach d > 1 (an empty cell, ``Grid.empty_reach``) the ray leaves the whole empty
+        block of (2d-1)^3 cells centred on it in one step: it crosses d walls of the axis it leaves
+        the block by, and on every other axis the walls that come before that. The new cell and its
+        wall distances are derived from the same counts, so the state is one an ordinary DDA could
+        be in. t_exit is the absolute t at which the ray leaves the cell (or the block); inside is
+        False once the new cell lies outside the grid.
+        """
         m = self.t.m
+        if reach is None:
+            far = tnext
+        else:
+            F = type(tnext.x)
+            extra = F(reach - 1)
+            moving = step != 0  # a still axis has tnext = tdelta = inf
+            far = dr.select(moving, dr.fma(tdelta, extra, tnext), dr.inf)
+        mx = (far.x <= far.y) & (far.x <= far.z)
+        my = ~mx & (far.y <= far.z)
+        mz = ~mx & ~my
         mask = m.Array3b(mx, my, mz)
-        cell = cell + dr.select(mask, step, 0)
-        tnext = dr.select(mask, tnext + tdelta, tnext)
+        t_leave = dr.minimum(dr.minimum(far.x, far.y), far.z)
+        if reach is None:
+            cell = cell + dr.select(mask, step, 0)
+            tnext = dr.select(mask, tnext + tdelta, tnext)
+        else:
+            # walls of the other axes crossed before t_leave: k >= 0 with tnext + k*tdelta < t_leave
+            before = dr.clip(dr.ceil((t_leave - tnext) / tdelta), 0, extra)
+            n = dr.select(mask, reach, dr.select(moving, m.Array3i(before), 0))
+            cell = cell + n * step
+            tnext = dr.select(moving, dr.fma(tdelta, type(tnext)(n), tnext), tnext)
         res = self.gc.res
         inside = ((cell.x >= 0) & (cell.x < res[0]) & (cell.y >= 0) & (cell.y < res[1]) &
                   (cell.z >= 0) & (cell.z < res[2]))
-        return cell, tnext, inside
+        return tbase + t_leave, cell, tnext, inside
 
     # -- queries ---------------------------------------------------------------------------------
     @dr.syntax
@@ -188,8 +216,7 @@ class Traverser:
                 if count:
                     tested += 1
             else:
-                t_exit = self._exit(tbase, tnext)
-                cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+                t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(k, end))
                 search &= (best_t > t_exit) & (t_exit <= t1) & inside
                 k, end = self.s.cell(self._cell_index(cell), search)
                 if count:
@@ -216,8 +243,7 @@ class Traverser:
                 search &= ~hit
                 k += 1
             else:
-                t_exit = self._exit(tbase, tnext)
-                cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+                t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(k, end))
                 search &= (t_exit <= t1) & inside
                 k, end = self.s.cell(self._cell_index(cell), search)
         return blocked
@@ -268,8 +294,7 @@ class Traverser:
                     last_t = F(th)
                 search &= trans > 0
                 k += 1
-            t_exit = self._exit(tbase, tnext)
-            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+            t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(start, end))
             search &= (t_exit <= t1) & inside
         return trans
 
@@ -304,6 +329,5 @@ class Traverser:
                 dr.scatter(out_u, u, j, keep)
                 dr.scatter(out_v, v, j, keep)
                 k += 1
-            t_exit = self._exit(tbase, tnext)
-            cell, tnext, inside = self._advance(cell, tnext, tdelta, step)
+            t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(start, end))
             search &= (t_exit <= t1) & inside

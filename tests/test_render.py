@@ -183,3 +183,13 @@ def test_ray_counts_by_kind_agree_between_list_and_tree():
     assert lst["reflection"] > 0 and lst["refraction"] > 0
     diffuse = Renderer(diffuse_only_scene(), "gpu-ii", backend="llvm").count_rays()
     assert diffuse["reflection"] == diffuse["refraction"] == 0
+
+
+def test_skipping_empty_cells_keeps_the_image():
+    """Every ray kind (camera, reflected, refracted, shadow through glass) with and without jumps
+    over empty cells, on a grid fine enough to have large empty blocks."""
+    scene = all_effects_scene().replace(grid=24)
+    plain = Renderer(scene, "gpu-ii", backend="llvm", skip_empty=False)
+    skip = Renderer(scene, "gpu-ii", backend="llvm")
+    assert skip.grid.empty_reach().max() >= 4
+    assert np.array_equal(plain.render(), skip.render())

@@ -24,3 +24,62 @@ def test_counting_work_leaves_hits_unchanged():
     assert np.all(tested[hit] >= 1)                 # a hit needs a test
     assert tested.max() <= len(f) * 36              # at most every reference of every cell
     assert stepped.max() <= 3 * 6                   # a ray crosses at most nx + ny + nz cells
+
+
+def test_empty_reach_is_the_chessboard_distance_to_a_filled_cell():
+    from gridrt.grid import build_grid
+    from harness.rays import random_soup
+    V, F = random_soup(6, seed=5, size=0.08)
+    g = build_grid(V, F, (9, 6, 7))
+    nx, ny, nz = (int(r) for r in g.res)
+    filled = np.diff(g.cell_start) > 0
+    ijk = np.stack(np.unravel_index(np.arange(g.stats.cells), (nz, ny, nx))[::-1], axis=1)
+    cheb = np.abs(ijk[:, None, :] - ijk[None, filled, :]).max(axis=2).min(axis=1)
+    reach = g.empty_reach()
+    assert 0.3 < (~filled).mean() and reach.max() >= 3          # the case has room to jump
+    assert np.array_equal(reach, np.maximum(cheb, 1))
+    empty = build_grid(V, F, 4)
+    empty.cell_start[:] = 0                                      # no triangle anywhere
+    assert np.array_equal(empty.empty_reach(), np.ones(64, np.uint32))
+
+
+def test_skipping_empty_cells_leaves_every_query_unchanged():
+    """Jumps over empty blocks give the plain DDA's answers bit for bit, for every query kind,
+    on a sparse soup (most cells empty, reach up to the grid's size) hit by rays from inside and
+    outside the grid, axis-parallel ones included."""
+    from harness.rays import axis_rays, random_rays, random_soup
+    V, F = random_soup(40, seed=8, size=0.06)
+    o1, d1 = random_rays((V, F), 6000, seed=2)
+    o2, d2 = axis_rays((V, F), 2000, seed=3)
+    o, d = np.concatenate([o1, o2]), np.concatenate([d1, d2])
+    for grid in (24, (40, 7, 19)):
+        plain = gridrt.HitQuery((V, F), "moller", grid=grid, backend="llvm", skip_empty=False)
+        skip = gridrt.HitQuery((V, F), "moller", grid=grid, backend="llvm", skip_empty=True)
+        assert skip.grid.empty_reach().max() >= 4
+        for mode in ("first", "any", "all"):
+            a, b = plain.run(o, d, mode=mode), skip.run(o, d, mode=mode)
+            assert 0.05 < a.hit.mean() < 0.95
+            for field in ("hit", "t", "tri", "u", "v"):
+                assert np.array_equal(getattr(a, field), getattr(b, field)), (grid, mode, field)
+
+
+def test_skipping_steps_fewer_cells():
+    """A sphere in a box six times its size (two specks fix the corners): the plain DDA steps
+    through the empty space cell by cell, skipping crosses it in a few jumps."""
+    sphere = analytic.icosphere(2)
+    specks = [(np.array([c, c + [0.01, 0, 0], c + [0, 0.01, 0]], np.float32), np.array([[0, 1, 2]]), 0)
+              for c in (np.full(3, -3.0), np.full(3, 3.0))]
+    v, f, _, _ = analytic.combine([(sphere[0], sphere[1], 0), *specks])
+    o = np.tile([[0.0, 0.0, 5.0]], (64, 1)).astype(np.float32)
+    d = np.tile([[0.0, 0.0, -1.0]], (64, 1)).astype(np.float32)
+    o[:, 0] = np.linspace(-0.9, 0.9, 64)
+    counts = {}
+    for skip in (False, True):
+        q = gridrt.HitQuery((v, f), "moller", grid=32, backend="llvm", skip_empty=skip)
+        t = q.types
+        O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
+        D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
+        *_, tested, stepped = q.traverser.closest(O, D, count=True)
+        counts[skip] = (tested.numpy(), stepped.numpy())
+    assert np.array_equal(counts[False][0], counts[True][0])     # the same triangles tested
+    assert counts[True][1].sum() < 0.3 * counts[False][1].sum()
