@@ -40,9 +40,8 @@ def main(argv=None) -> int:
         t = q.types
         O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
         D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
-        *_, tested, stepped = q.traverser.closest(O, D, count=True)
-        tested, stepped = tested.numpy(), stepped.numpy()
-        iters = tested + stepped
+        *_, tested, stepped, iters = q.traverser.closest(O, D, count=True)
+        tested, stepped, iters = tested.numpy(), stepped.numpy(), iters.numpy()
         inside = iters > 0
         n = len(iters) // a.lanes * a.lanes
         packets = iters[:n].reshape(-1, a.lanes)

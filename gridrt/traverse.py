@@ -180,13 +180,14 @@ class Traverser:
     def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True, count=False):
         """Closest hit: (hit Bool, t Float, tri UInt32 (INVALID on miss), u, v).
 
-        count=True appends the work per ray: triangles tested and cells stepped (UInt32 each);
-        it is compiled in only then.
+        count=True appends the work per ray: triangles tested, cells stepped and loop iterations
+        (UInt32 each); it is compiled in only then.
 
-        One loop whose every iteration either tests the next triangle of the current cell or, for
-        rays whose cell is exhausted, steps to the next cell: lanes of a SIMD packet or a warp stay
+        One loop whose every iteration tests the next triangle of the current cell, if any is
+        left, and then steps to the next cell if none is: lanes of a SIMD packet or a warp stay
         busy although their cells hold different numbers of triangles (nested loops would idle
-        them until the fullest cell of the packet is done).
+        them until the fullest cell of the packet is done), and leaving a cell costs no iteration
+        of its own.
         """
         t, m = self.t, self.t.m
         F = t.Float
@@ -201,8 +202,11 @@ class Traverser:
         best_v = F(0)
         tested = m.UInt32(0)
         stepped = m.UInt32(0)
+        iterations = m.UInt32(0)
         k, end = self.s.cell(self._cell_index(cell), search)
         while search:
+            if count:
+                iterations += 1
             if k < end:
                 tri = self.s.ref(k)
                 v0, v1, v2 = self.s.triangle(tri)
@@ -215,7 +219,7 @@ class Traverser:
                 k += 1
                 if count:
                     tested += 1
-            else:
+            if k >= end:
                 t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(k, end))
                 search &= (best_t > t_exit) & (t_exit <= t1) & inside
                 k, end = self.s.cell(self._cell_index(cell), search)
@@ -223,7 +227,7 @@ class Traverser:
                     stepped += 1
         found = best_tri != INVALID
         out = (found, dr.select(found, best_t, dr.inf), best_tri, best_u, best_v)
-        return out + (tested, stepped) if count else out
+        return out + (tested, stepped, iterations) if count else out
 
     @dr.syntax
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
@@ -242,7 +246,7 @@ class Traverser:
                 blocked |= hit
                 search &= ~hit
                 k += 1
-            else:
+            if search & (k >= end):
                 t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(k, end))
                 search &= (t_exit <= t1) & inside
                 k, end = self.s.cell(self._cell_index(cell), search)

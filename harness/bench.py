@@ -5,8 +5,9 @@
 
 Per scene, at the paper's resolution times --scale: Whitted frames of gridrt and of Mitsuba's
 ``whitted`` integrator (same scene, same ray tree depth; Embree on llvm_ad_rgb, OptiX on
-cuda_ad_rgb), and closest-hit Mrays/s of gridrt's grid and of Mitsuba's
-``ray_intersect_preliminary`` on the same primary rays, both with the rays already on the device.
+cuda_ad_rgb), and closest-hit Mrays/s of gridrt's ``HitQuery`` (Möller–Trumbore, gathers) and of
+Mitsuba's ``ray_intersect_preliminary`` on the same primary rays, both with the rays already on
+the device.
 Also the frame's wall time over the sum of its kernels' times. Medians after warm-up.
 """
 from __future__ import annotations
@@ -69,9 +70,8 @@ def hit_rates(scene, backend: str, frames: int, warmup: int) -> dict:
     from harness import embree_ref
 
     o, d = scene.camera.primary_rays()
-    # The storage of the variant timed for frames: textures on the GPU, gathers on the CPU.
-    storage = "texture" if backend == "cuda" else "gather"
-    q = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend, storage=storage)
+    # HitQuery's own storage (gathers): textures are the slower storage on both machines.
+    q = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend)
     t = q.types
     O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, a])) for a in range(3)])
     D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, a])) for a in range(3)])

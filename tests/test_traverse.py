@@ -19,11 +19,14 @@ def test_counting_work_leaves_hits_unchanged():
     counted = q.traverser.closest(O, D, count=True)
     for a, b in zip(plain, counted[:5]):
         assert np.array_equal(a.numpy(), b.numpy())
-    hit, tested, stepped = plain[0].numpy(), counted[5].numpy(), counted[6].numpy()
+    hit, tested, stepped, iters = plain[0].numpy(), counted[5].numpy(), counted[6].numpy(), counted[7].numpy()
     assert hit.mean() > 0.5
     assert np.all(tested[hit] >= 1)                 # a hit needs a test
     assert tested.max() <= len(f) * 36              # at most every reference of every cell
     assert stepped.max() <= 3 * 6                   # a ray crosses at most nx + ny + nz cells
+    # an iteration tests a triangle, steps a cell or both
+    assert np.all((iters >= np.maximum(tested, stepped)) & (iters <= tested + stepped))
+    assert np.any(iters < tested + stepped)
 
 
 def test_empty_reach_is_the_chessboard_distance_to_a_filled_cell():
@@ -79,7 +82,7 @@ def test_skipping_steps_fewer_cells():
         t = q.types
         O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
         D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
-        *_, tested, stepped = q.traverser.closest(O, D, count=True)
+        *_, tested, stepped, _ = q.traverser.closest(O, D, count=True)
         counts[skip] = (tested.numpy(), stepped.numpy())
     assert np.array_equal(counts[False][0], counts[True][0])     # the same triangles tested
     assert counts[True][1].sum() < 0.3 * counts[False][1].sum()

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Every GPU measurement of the project in one call (the GPU machine is lent briefly):
 #   source .whl/install.sh .whl && bash tools/gpu_session.sh "$OUT"
-# Everything lands in OUT/gpu.tar.gz (the device tool returns few files): logs, raw JSON, the
-# images of each variant, and results/ as the harness wrote it there. Unpack it here with
+# Everything lands in OUT/gpu.tar.gz (the device tool returns few files): logs, raw JSON and
+# results/ as the harness wrote it there. GPU_ONLY names the steps to run (default: all but tables;
+# give `harness tables` a call of its own: GPU_SECONDS=580 GPU_ONLY=tables). Unpack it here with
 #   tar -xzf gpu.tar.gz -C /tmp/gpu && cp -r /tmp/gpu/results/runs/* results/runs/ &&
 #   python -m harness tables --tables-only
 set -u
@@ -10,8 +11,10 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
+only=" ${GPU_ONLY:-bench hits skip count variants validate grid_device} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first)
   local name=$1 secs=$2; shift 2
+  case "$only" in *" $name "*) ;; *) return ;; esac
   local left=$(( deadline - $(date +%s) ))
   [ "$left" -lt "$secs" ] && secs=$left
   [ "$secs" -le 5 ] && { echo "== $name skipped (no time left)"; return; }
@@ -23,15 +26,14 @@ step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes fi
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$work/gpu.txt"
 nproc > "$work/cpus.txt"
 # in order of what matters most
-step variants 60 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml --frames 20 --save "$work/img"
-step bench 150 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
-step hits 50 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --json "$work/hits.json"
+step bench 170 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
+step hits 60 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --json "$work/hits.json"
+step skip 80 python3 benchmarks/bench_skip.py --backend cuda --frames 10
+step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
+step variants 50 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml --frames 20
+step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
-for s in ${GPU_IMAGE_SCENES:-Bunny tree_glass Alexandra}; do
-  step "images-$s" 30 python3 benchmarks/bench_variants.py --scene scenes/$s.toml --frames 2 --save "$work/img"
-done
-step validate 100 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
-step tables 200 python3 -m harness tables --backend cuda --max-seconds 150 --no-progress
+step tables 560 python3 -m harness tables --backend cuda --max-seconds 480 --no-progress
 cp -r results "$work/results"
 # Images stay behind (the device tool returns files of at most 16 MiB): logs, JSON and tables travel.
 (cd "$work" && find . -name '*.log' -o -name '*.json' -o -name '*.txt' -o -name '*.md' -o -name '*.csv' -o -name '*.png' \
