@@ -15,6 +15,10 @@ from .scene import Scene
 from .traverse import INVALID, GridConstants, Traverser
 from .whitted import Shader
 
+TILE_ROWS = 4
+"""Primary rays go down strips this many rows high, so 16 (32) consecutive lanes trace a 4x4 (8x4)
+tile of pixels: an AVX-512 packet (a CUDA warp)."""
+
 
 class Renderer:
     """Renders one scene with one variant.
@@ -77,6 +81,7 @@ class Renderer:
         self.frozen = freeze and not (self.backend == "cuda" and self.variant.storage == "texture")
         self._frame = dr.freeze(self._trace_frame) if self.frozen else self._trace_frame
         self._recorded = False
+        self._pixel_index = None
 
     def shader(self, inputs=None) -> Shader:
         """The traversal and shading pipeline over ``inputs`` (default: this renderer's own).
@@ -108,9 +113,34 @@ class Renderer:
         out["inv_size"] = [self.types.Float(x) for x in c["inv_size"]]
         return out
 
-    def _rays(self, spp: int, inputs=None):
-        """Primary rays at the centres of spp x spp strata of every pixel, row-major, samples innermost.
+    def _pixel_of_lane(self, lane):
+        """(row, col) of the pixel that ``lane`` traces (UInt32 each; see ``TILE_ROWS``)."""
+        w, h = self.scene.camera.width, self.scene.camera.height
+        full = h // TILE_ROWS * TILE_ROWS          # rows in whole strips
+        last = max(h - full, 1)                     # rows of the last, thinner strip
+        inner = lane < full * w
+        rest = lane - full * w
+        strip = lane // (TILE_ROWS * w)
+        col = dr.select(inner, lane % (TILE_ROWS * w) // TILE_ROWS, rest // last)
+        row = dr.select(inner, strip * TILE_ROWS + lane % TILE_ROWS, full + rest % last)
+        return row, col
 
+    def _to_image(self, values: np.ndarray) -> np.ndarray:
+        """Per-lane values (H*W, ...) in lane order -> (H, W, ...) in pixel order."""
+        cam = self.scene.camera
+        if self._pixel_index is None:
+            row, col = self._pixel_of_lane(dr.arange(self.types.m.UInt32, cam.width * cam.height))
+            self._pixel_index = (row * cam.width + col).numpy().astype(np.int64)
+        out = np.empty_like(values)
+        out[self._pixel_index] = values
+        return out.reshape(cam.height, cam.width, *values.shape[1:])
+
+    def _rays(self, spp: int, inputs=None):
+        """Primary rays at the centres of spp x spp strata of every pixel, samples innermost.
+
+        Pixels go in strips of ``TILE_ROWS`` rows, column by column, so a SIMD packet or warp of
+        consecutive lanes traces a compact tile of the image (rows of the image would stretch it
+        across up to 32 columns), and its rays meet the same cells and triangles.
         Pixel indices are literal (the launch size fixes them); the camera is literal or opaque
         by variant. Both multiply by 1/size so literal and opaque variants round alike.
         """
@@ -122,7 +152,7 @@ class Renderer:
         idx = dr.arange(m.UInt32, cam.width * cam.height * n)
         pix = idx // n
         sub = idx - pix * n
-        row, col = pix // cam.width, pix % cam.width
+        row, col = self._pixel_of_lane(pix)
         sy, sx = sub // spp, sub % spp
         x = (F(col) + (F(sx) + 0.5) * (1.0 / spp)) * c["inv_size"][0]
         y = (F(row) + (F(sy) + 0.5) * (1.0 / spp)) * c["inv_size"][1]
@@ -169,13 +199,12 @@ class Renderer:
             dr.sync_thread()
             t1 = time.perf_counter()
             hist = dr.kernel_history()
-        img = np.stack([np.asarray(L[i].numpy(), np.float32) for i in range(3)], axis=-1)
-        cam = self.scene.camera
+        img = self._to_image(np.stack([np.asarray(L[i].numpy(), np.float32) for i in range(3)], axis=-1))
         self.stats["frame_seconds"] = t1 - t0
         self.stats["kernel_seconds"] = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
         self.stats["kernels"] = len(hist)
         self.stats["kernel_ops"] = sum(int(k.get("operation_count") or 0) for k in hist)
-        return img.reshape(cam.height, cam.width, 3)
+        return img
 
     def _frozen_call(self):
         # While a frozen function records, a garbage collection that frees another renderer's
@@ -207,8 +236,6 @@ class Renderer:
         o, d = self._rays(1)
         hit, t, tri, u, v = traverser.closest(o, d)
         dr.eval(t, tri)
-        cam = self.scene.camera
         tri = tri.numpy().astype(np.int64)
         tri[tri == INVALID] = -1
-        return (t.numpy().astype(np.float32).reshape(cam.height, cam.width),
-                tri.astype(np.int32).reshape(cam.height, cam.width))
+        return self._to_image(t.numpy().astype(np.float32)), self._to_image(tri.astype(np.int32))
