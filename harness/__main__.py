@@ -9,6 +9,7 @@ COMMANDS = {
     "ablate": "harness.ablate",        # sweeps and the speed-accuracy trade
     "stability": "harness.stability",  # numerical stress report
     "bench": "harness.bench",          # speed against Mitsuba on identical work
+    "backends": "harness.backends",    # CUDA images against LLVM images of the same variant
 }
 
 

@@ -11,7 +11,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-bench hits skip count variants validate grid_device} "
+only=" ${GPU_ONLY:-bench hits skip count variants validate backends grid_device} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first)
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return ;; esac
@@ -32,10 +32,12 @@ step skip 80 python3 benchmarks/bench_skip.py --backend cuda --frames 10
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step variants 50 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml --frames 20
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
+step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
 step tables 560 python3 -m harness tables --backend cuda --max-seconds 480 --no-progress
 cp -r results "$work/results"
-# Images stay behind (the device tool returns files of at most 16 MiB): logs, JSON and tables travel.
-(cd "$work" && find . -name '*.log' -o -name '*.json' -o -name '*.txt' -o -name '*.md' -o -name '*.csv' -o -name '*.png' \
+# Full-size images stay behind (the device tool returns files of at most 16 MiB): logs, JSON,
+# tables and the small images of `harness backends save` travel.
+(cd "$work" && find . -name '*.log' -o -name '*.json' -o -name '*.txt' -o -name '*.md' -o -name '*.csv' -o -name '*.png' -o -name '*.npz' \
    | grep -v '/img/' | tar -czf "$out/gpu.tar.gz" -T -)
 echo "== done"
