@@ -2,6 +2,7 @@
 
 Run: .venv/bin/python benchmarks/bench_hits.py [--scenes Bunny Dragon] [--width 640 --height 480]
                                                [--intersector moller|classic|watertight|all]
+                                               [--grid scene 80 auto ...] [--skip on|off|both]
                                                [--backend llvm|cuda] [--repeats 7] [--json PATH]
 
 For each scene: its camera's primary rays at width x height (the camera's vertical field of view
@@ -47,7 +48,8 @@ def _median_seconds(fn, repeat=3) -> float:
     return statistics.median(times)
 
 
-def bench_scene(name: str, width: int, height: int, intersectors, backend: str, repeats: int, log=print) -> list[dict]:
+def bench_scene(name: str, width: int, height: int, intersectors, backend: str, repeats: int, log=print,
+                grids=("scene",), skips=(None,)) -> list[dict]:
     """One row per engine for the scene's primary rays; see the module docstring."""
     path = find_scene(name)
     scene = load_scene(path)
@@ -88,20 +90,26 @@ def bench_scene(name: str, width: int, height: int, intersectors, backend: str, 
     else:
         log(f"  mitsuba left out: {why}")
 
-    build = _median_seconds(lambda: build_grid(scene.vertices, scene.faces, scene.grid))
-    for name_i in intersectors:
-        t0 = time.perf_counter()
-        q = HitQuery(scene, intersector=name_i, grid=scene.grid, backend=backend)
-        setup = time.perf_counter() - t0
-        h = q.run(o, d)
-        t = embree_ref.time_mrays(lambda: q.run(o, d), n, 1, repeats)
-        row = {"scene": scene.name, "engine": f"gridrt {name_i} ({backend})", "mrays": t.mrays, "timing": t.as_dict(),
-               "grid_build_s": build, "query_setup_s": setup,
-               "vs_embree": t.mrays / embree_rate if embree_rate else None,
-               "vs_mitsuba": t.mrays / mitsuba_rate if mitsuba_rate else None}
-        if ref is not None:
-            row["agreement_with_embree"] = hit_agreement(h, ref)
-        rows.append(row)
+    for grid_spec in grids:
+        grid = scene.grid if grid_spec == "scene" else grid_spec
+        build = _median_seconds(lambda: build_grid(scene.vertices, scene.faces, grid))
+        for name_i in intersectors:
+            for skip in skips:
+                t0 = time.perf_counter()
+                q = HitQuery(scene, intersector=name_i, grid=grid, backend=backend, skip_empty=skip)
+                setup = time.perf_counter() - t0
+                h = q.run(o, d)
+                t = embree_ref.time_mrays(lambda: q.run(o, d), n, 1, repeats)
+                res = "x".join(map(str, q.grid.stats.resolution))
+                skip_label = "" if skip is None else f", skip {'on' if skip else 'off'}"
+                row = {"scene": scene.name, "engine": f"gridrt {name_i} ({backend}, {res}{skip_label})",
+                       "mrays": t.mrays, "timing": t.as_dict(), "grid": res, "skip_empty": q.traverser.skip_empty,
+                       "grid_build_s": build, "query_setup_s": setup,
+                       "vs_embree": t.mrays / embree_rate if embree_rate else None,
+                       "vs_mitsuba": t.mrays / mitsuba_rate if mitsuba_rate else None}
+                if ref is not None:
+                    row["agreement_with_embree"] = hit_agreement(h, ref)
+                rows.append(row)
 
     for r in rows:
         extra = ""
@@ -113,7 +121,7 @@ def bench_scene(name: str, width: int, height: int, intersectors, backend: str, 
         a = r.get("agreement_with_embree")
         if a is not None:
             extra += f"  [hits vs Embree {100 * a['hit_agree']:.3f}%, tri {100 * a['tri_agree']:.3f}%]"
-        log(f"  {r['engine']:<40} {r['mrays']:8.2f} Mrays/s  (median of {r['timing']['repeats']}, "
+        log(f"  {r['engine']:<52} {r['mrays']:8.2f} Mrays/s  (median of {r['timing']['repeats']}, "
             f"{r['timing']['median_s'] * 1e3:.1f} ms){extra}")
     return rows
 
@@ -126,6 +134,10 @@ def main(argv=None) -> int:
     ap.add_argument("--intersector", default="moller", help="moller, classic, watertight, a comma list, or all")
     ap.add_argument("--backend", choices=("llvm", "cuda"), help="gridrt's backend (default: cuda when present)")
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--grid", nargs="+", default=["scene"], type=lambda g: g if g in ("scene", "auto") else int(g),
+                    help="grid specs: 'scene' (the file's, default), 'auto' or N")
+    ap.add_argument("--skip", choices=("on", "off", "both", "default"), default="default",
+                    help="empty-space skipping (default: the backend's default)")
     ap.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
     args = ap.parse_args(argv)
     names = list(INTERSECTORS) if args.intersector == "all" else args.intersector.split(",")
@@ -137,7 +149,8 @@ def main(argv=None) -> int:
           f"median of {args.repeats} calls after one warm-up; builds excluded")
     rows = []
     for s in args.scenes:
-        rows += bench_scene(s, args.width, args.height, names, backend, args.repeats)
+        skips = {"on": (True,), "off": (False,), "both": (False, True), "default": (None,)}[args.skip]
+        rows += bench_scene(s, args.width, args.height, names, backend, args.repeats, grids=args.grid, skips=skips)
     if args.json:
         from harness.files import replacing
         with replacing(args.json) as fh:

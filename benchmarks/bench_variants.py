@@ -52,6 +52,11 @@ def main(argv=None) -> int:
     print(f"{'variant':<11} {'backend':<7} {'grid':<10} {'frame ms':>9} {'fps':>8} {'kernel ms':>10} {'frame/kernel':>12}")
     for v in a.variants:
         vb = gridrt.variants.get(v).backend or backend
+        try:
+            gridrt.backend.resolve(vb)
+        except gridrt.backend.BackendError as e:
+            print(f"{v:<11} {vb:<7} left out: {str(e).split(';')[0]}", flush=True)
+            continue
         r, img, wall, kern = bench(scene, v, vb, a.frames)
         print(f"{v:<11} {vb:<7} {'x'.join(map(str, r.grid.stats.resolution)):<10} {wall * 1e3:>9.2f} {1 / wall:>8.1f} "
               f"{kern * 1e3:>10.2f} {wall / kern if kern else float('nan'):>12.2f}", flush=True)

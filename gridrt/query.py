@@ -98,7 +98,7 @@ class HitQuery:
     """A grid and device data built once for repeated ``run`` calls on the same geometry."""
 
     def __init__(self, scene_or_vf, intersector="moller", grid="auto", backend=None, precision="fp32",
-                 storage="gather", skip_empty=True):
+                 storage="gather", skip_empty=None):
         from .grid import build_grid
         from .layout import STORAGES, Types
         from .scene import Material

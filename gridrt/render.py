@@ -15,6 +15,10 @@ from .scene import Scene
 from .traverse import INVALID, GridConstants, Traverser
 from .whitted import Shader
 
+FREEZE_CUDA_TEXTURES = False
+"""Freeze frames that read CUDA hardware textures (held by the renderer, not passed as inputs);
+``tools/probe_texture_freeze.py`` checks whether this Dr.Jit can replay them."""
+
 TILE_ROWS = 4
 """Primary rays go down strips this many rows high, so 16 (32) consecutive lanes trace a 4x4 (8x4)
 tile of pixels: an AVX-512 packet (a CUDA warp)."""
@@ -26,7 +30,8 @@ class Renderer:
     scene: a Scene; variant: a name of ``gridrt.variants.NAMES``; backend: 'cuda' | 'llvm' | None
     (the variant's own, else $GRIDRT_BACKEND, else CUDA when present); grid: a grid spec overriding
     the scene's; general: compile every effect even where the scene does not use it; skip_empty:
-    jump over blocks of empty cells (False: the paper's plain 3D-DDA, the same image).
+    jump over blocks of empty cells (False: the paper's plain 3D-DDA, the same image; None: the
+    backend's default, ``gridrt.traverse.SKIP_EMPTY_BY_BACKEND``).
 
     ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
     frame's wall and kernel seconds, and (after ``count_rays()``, or any ray-tree frame) the rays
@@ -34,7 +39,7 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
-                 spp=None, freeze=True, skip_empty=True):
+                 spp=None, freeze=True, skip_empty=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -60,7 +65,7 @@ class Renderer:
         t1 = time.perf_counter()
         self.storage = STORAGES[self.variant.storage](scene, self.grid, self.types)
         self.general = general
-        self.skip_empty = bool(skip_empty)
+        self.skip_empty = skip_empty
         opaque = None
         if not self.variant.literals:
             V, F = self.types.Vec3, self.types.Float
@@ -69,19 +74,21 @@ class Renderer:
             cam["inv_size"] = [dr.opaque(F, x) for x in c["inv_size"]]
             opaque = {"grid": GridConstants.opaque(self.grid, self.types),
                       "shade": Shader.opaque(scene, self.types), "camera": cam}
-        self._inputs = {"dev": self.storage.dev, "opaque": opaque}
+        hw_textures = self.backend == "cuda" and self.variant.storage == "texture"
+        # Dr.Jit 1.5 aborts ("jit_var(r0): unknown variable") when a frozen frame takes CUDA
+        # hardware textures as inputs. Such frames read them from the renderer instead (dev None),
+        # and are frozen only where FREEZE_CUDA_TEXTURES says that works; otherwise they are traced
+        # anew each frame (their kernels stay cached).
+        self._inputs = {"dev": None if hw_textures else self.storage.dev, "opaque": opaque}
         dr.eval()
         dr.sync_thread()
         t2 = time.perf_counter()
         self.stats = {"grid_seconds": t1 - t0, "upload_seconds": t2 - t1, "grid": self.grid.stats.as_dict(),
                       "device_bytes": int(self.storage.bytes), "variant": self.variant.name,
                       "backend": self.backend, "features": Shader.compiled_features(scene, general)}
-        # Dr.Jit 1.5 aborts ("jit_var(r0): unknown variable") when a frozen frame takes CUDA
-        # hardware textures as inputs; those frames are traced anew (their kernels stay cached).
-        self.frozen = freeze and not (self.backend == "cuda" and self.variant.storage == "texture")
+        self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not hw_textures)
         self._frame = dr.freeze(self._trace_frame) if self.frozen else self._trace_frame
         self._recorded = False
-        self._pixel_index = None
 
     def shader(self, inputs=None) -> Shader:
         """The traversal and shading pipeline over ``inputs`` (default: this renderer's own).
@@ -90,7 +97,7 @@ class Renderer:
         """
         inputs = self._inputs if inputs is None else inputs
         opaque = inputs["opaque"]
-        storage = bind(self.storage, inputs["dev"])
+        storage = self.storage if inputs["dev"] is None else bind(self.storage, inputs["dev"])
         gc = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
         traverser = Traverser(storage, gc, self.variant.intersector, self.skip_empty)
         return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general)
@@ -125,15 +132,16 @@ class Renderer:
         row = dr.select(inner, strip * TILE_ROWS + lane % TILE_ROWS, full + rest % last)
         return row, col
 
-    def _to_image(self, values: np.ndarray) -> np.ndarray:
-        """Per-lane values (H*W, ...) in lane order -> (H, W, ...) in pixel order."""
-        cam = self.scene.camera
-        if self._pixel_index is None:
-            row, col = self._pixel_of_lane(dr.arange(self.types.m.UInt32, cam.width * cam.height))
-            self._pixel_index = (row * cam.width + col).numpy().astype(np.int64)
-        out = np.empty_like(values)
-        out[self._pixel_index] = values
-        return out.reshape(cam.height, cam.width, *values.shape[1:])
+    def _in_pixel_order(self, values):
+        """Per-lane values (one per pixel, lane order) gathered into row-major pixel order."""
+        w, h = self.scene.camera.width, self.scene.camera.height
+        full = h // TILE_ROWS * TILE_ROWS
+        last = max(h - full, 1)
+        pix = dr.arange(self.types.m.UInt32, w * h)
+        row, col = pix // w, pix % w
+        lane = dr.select(row < full, row // TILE_ROWS * (TILE_ROWS * w) + col * TILE_ROWS + row % TILE_ROWS,
+                         full * w + col * last + (row - full))
+        return dr.gather(type(values), values, lane)
 
     def _rays(self, spp: int, inputs=None):
         """Primary rays at the centres of spp x spp strata of every pixel, samples innermost.
@@ -164,7 +172,7 @@ class Renderer:
         shader = self.shader(inputs)
         o, d = self._rays(self.spp, inputs)
         L = shader.trace_list(o, d)
-        return self._average_strata(L)
+        return self._in_pixel_order(self._average_strata(L))
 
     def _average_strata(self, L):
         """(H*W*n^2) samples -> (H*W) pixel means; samples of a pixel are adjacent lanes."""
@@ -199,12 +207,13 @@ class Renderer:
             dr.sync_thread()
             t1 = time.perf_counter()
             hist = dr.kernel_history()
-        img = self._to_image(np.stack([np.asarray(L[i].numpy(), np.float32) for i in range(3)], axis=-1))
+        img = np.stack([np.asarray(L[i].numpy(), np.float32) for i in range(3)], axis=-1)
+        cam = self.scene.camera
         self.stats["frame_seconds"] = t1 - t0
         self.stats["kernel_seconds"] = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
         self.stats["kernels"] = len(hist)
         self.stats["kernel_ops"] = sum(int(k.get("operation_count") or 0) for k in hist)
-        return img
+        return img.reshape(cam.height, cam.width, 3)
 
     def _frozen_call(self):
         # While a frozen function records, a garbage collection that frees another renderer's
@@ -228,14 +237,17 @@ class Renderer:
         count = {}
         L = shader.trace_tree(o, d, count)
         self.stats["rays"] = count
-        return self._average_strata(L)
+        return self._in_pixel_order(self._average_strata(L))
 
     def primary_hits(self) -> tuple[np.ndarray, np.ndarray]:
         """First hits of the pixel-centre rays: t (H, W) float32 (inf on miss), tri (H, W) int32 (-1)."""
         traverser = self.shader().tr
         o, d = self._rays(1)
         hit, t, tri, u, v = traverser.closest(o, d)
+        t, tri = self._in_pixel_order(t), self._in_pixel_order(tri)
         dr.eval(t, tri)
+        cam = self.scene.camera
         tri = tri.numpy().astype(np.int64)
         tri[tri == INVALID] = -1
-        return self._to_image(t.numpy().astype(np.float32)), self._to_image(tri.astype(np.int32))
+        return (t.numpy().astype(np.float32).reshape(cam.height, cam.width),
+                tri.astype(np.int32).reshape(cam.height, cam.width))

@@ -16,6 +16,10 @@ from . import intersectors as isect
 from .grid import Grid
 
 INVALID = 0xFFFFFFFF
+SKIP_EMPTY_BY_BACKEND = {"llvm": True, "cuda": False}
+"""Whether ``Traverser`` skips empty space by default. Measured side by side on the paper's scenes
+(``benchmarks/bench_skip.py``): 1.0-2.1x on the CPU, 0.86-1.01x on an H200, where the jump's
+arithmetic costs more than the cell steps it saves (docs/performance.md)."""
 SAME_CROSSING = 1e-6
 """Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
 
@@ -63,12 +67,15 @@ class Traverser:
 
     storage: a ``gridrt.layout`` storage; gc: GridConstants; intersector: a name of
     ``gridrt.intersect.NAMES``; skip_empty: jump over blocks of empty cells (``Grid.empty_reach``)
-    instead of stepping through them one by one (the paper's plain 3D-DDA).
+    instead of stepping through them one by one (the paper's plain 3D-DDA); None: the backend's
+    default, ``SKIP_EMPTY_BY_BACKEND``.
     """
 
-    def __init__(self, storage, gc: GridConstants, intersector: str, skip_empty: bool = True):
+    def __init__(self, storage, gc: GridConstants, intersector: str, skip_empty: bool | None = None):
         self.s, self.gc, self.name = storage, gc, isect.check_name(intersector)
         self.t = storage.t
+        if skip_empty is None:
+            skip_empty = SKIP_EMPTY_BY_BACKEND[dr.backend_v(self.t.Float).name.lower()]
         self.skip_empty = bool(skip_empty)
 
     # -- DDA set-up and stepping ---------------------------------------------------------------

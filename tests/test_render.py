@@ -190,6 +190,6 @@ def test_skipping_empty_cells_keeps_the_image():
     over empty cells, on a grid fine enough to have large empty blocks."""
     scene = all_effects_scene().replace(grid=24)
     plain = Renderer(scene, "gpu-ii", backend="llvm", skip_empty=False)
-    skip = Renderer(scene, "gpu-ii", backend="llvm")
+    skip = Renderer(scene, "gpu-ii", backend="llvm", skip_empty=True)
     assert skip.grid.empty_reach().max() >= 4
     assert np.array_equal(plain.render(), skip.render())

@@ -3,7 +3,8 @@
 #   source .whl/install.sh .whl && bash tools/gpu_session.sh "$OUT"
 # Everything lands in OUT/gpu.tar.gz (the device tool returns few files): logs, raw JSON and
 # results/ as the harness wrote it there. GPU_ONLY names the steps to run (default: all but tables;
-# give `harness tables` a call of its own: GPU_SECONDS=580 GPU_ONLY=tables). Unpack it here with
+# add `tables` to measure them with the time left, or give them a call of their own:
+# GPU_SECONDS=580 GPU_ONLY=tables). Unpack it here with
 #   tar -xzf gpu.tar.gz -C /tmp/gpu && cp -r /tmp/gpu/results/runs/* results/runs/ &&
 #   python -m harness tables --tables-only
 set -u
@@ -11,7 +12,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-bench hits skip count variants validate backends grid_device} "
+only=" ${GPU_ONLY:-bench hits skip probe count variants-Pri_V variants-Bunny validate backends grid_device} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first)
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return ;; esac
@@ -27,14 +28,20 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$wor
 nproc > "$work/cpus.txt"
 # in order of what matters most
 step bench 170 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
-step hits 60 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --json "$work/hits.json"
+step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
+  --skip both --json "$work/hits.json"
 step skip 80 python3 benchmarks/bench_skip.py --backend cuda --frames 10
+step probe 60 python3 tools/probe_texture_freeze.py
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
-step variants 50 python3 benchmarks/bench_variants.py --scene scenes/Pri_V.toml --frames 20
+for s in Pri_V Bunny; do
+  step "variants-$s" 40 python3 benchmarks/bench_variants.py --scene scenes/$s.toml --frames 20
+done
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
-step tables 560 python3 -m harness tables --backend cuda --max-seconds 480 --no-progress
+# tables last: it stops starting measurements in time to write what it has (the next run resumes)
+step tables 560 python3 -m harness tables --backend cuda --force --no-progress \
+  --max-seconds $(( deadline - $(date +%s) - 60 ))
 cp -r results "$work/results"
 # Full-size images stay behind (the device tool returns files of at most 16 MiB): logs, JSON,
 # tables and the small images of `harness backends save` travel.
