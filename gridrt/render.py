@@ -141,6 +141,9 @@ class Renderer:
         row, col = pix // w, pix % w
         lane = dr.select(row < full, row // TILE_ROWS * (TILE_ROWS * w) + col * TILE_ROWS + row % TILE_ROWS,
                          full * w + col * last + (row - full))
+        # Evaluate every channel in one kernel first: a gather evaluates its source alone, and the
+        # frame would be traced once per channel.
+        dr.eval(values)
         return dr.gather(type(values), values, lane)
 
     def _rays(self, spp: int, inputs=None):

@@ -148,6 +148,15 @@ def test_frames_reuse_the_kernel_and_match():
     assert r.stats["kernels"] >= 1 and r.stats["kernel_seconds"] > 0
 
 
+def test_a_frame_traces_its_rays_once():
+    """One kernel traces the frame (all three channels), one puts its pixels in image order: a
+    channel evaluated on its own would trace the whole frame again."""
+    r = Renderer(all_effects_scene(32, 24), "gpu-ii", backend="llvm")
+    r.render()
+    r.render()
+    assert r.stats["kernels"] <= 2
+
+
 def test_supersampling_averages_strata():
     scene = all_effects_scene(16, 12)
     one = render(scene, "gpu-ii", spp=1)
