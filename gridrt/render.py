@@ -247,6 +247,7 @@ class Renderer:
         traverser = self.shader().tr
         o, d = self._rays(1)
         hit, t, tri, u, v = traverser.closest(o, d)
+        dr.eval(t, tri)
         t, tri = self._in_pixel_order(t), self._in_pixel_order(tri)
         dr.eval(t, tri)
         cam = self.scene.camera
