@@ -122,14 +122,14 @@ class GatherStorage:
         m = t.m
         check_storable(scene, _np_dtype(t.StoreFloat))
         rec = _records(scene, grid, _np_dtype(t.StoreFloat))
+        store = _np_dtype(t.StoreFloat)
         self.dev = {}
-        self.dev['tri'] = t.StoreFloat(rec["triangles"].reshape(-1).astype(_np_dtype(t.StoreFloat)))
-        self.dev['nrm'] = (t.StoreFloat(rec["normals"].reshape(-1).astype(_np_dtype(t.StoreFloat)))
-                     if "normals" in rec else None)
-        self.dev['cells'] = m.UInt32(rec["cells"].reshape(-1))
-        self.dev['refs'] = m.UInt32(rec["refs"]) if len(rec["refs"]) else m.UInt32([0])
-        self.dev['fmat'] = m.UInt32(rec["face_material"])
-        self.dev['mat'] = t.Float(rec["materials"].reshape(-1).astype(_np_dtype(t.Float)))
+        self.dev['tri'] = t.StoreFloat(_aligned(rec["triangles"], store))
+        self.dev['nrm'] = t.StoreFloat(_aligned(rec["normals"], store)) if "normals" in rec else None
+        self.dev['cells'] = m.UInt32(_aligned(rec["cells"], np.uint32))
+        self.dev['refs'] = m.UInt32(_aligned(rec["refs"] if len(rec["refs"]) else np.zeros(1), np.uint32))
+        self.dev['fmat'] = m.UInt32(_aligned(rec["face_material"], np.uint32))
+        self.dev['mat'] = t.Float(_aligned(rec["materials"], _np_dtype(t.Float)))
         self.bytes = sum(dr.width(a) * _itemsize(a) for a in self.dev.values() if a is not None)
 
     def _vec(self, buf, k, active):
@@ -189,7 +189,7 @@ class TextureStorage:
         data = np.zeros((height * width, ch), dtype)
         data[:n] = rows
         self.bytes += data.nbytes
-        tensor = _tensor_of(Texture, self.t.m)(data.reshape(height, width, ch))
+        tensor = _tensor_of(Texture, self.t.m)(_aligned(data, dtype).reshape(height, width, ch))
         tex = Texture(tensor, use_accel=self.use_accel, filter_mode=dr.FilterMode.Nearest,
                       wrap_mode=dr.WrapMode.Clamp)
         return tex, width, height
@@ -238,6 +238,20 @@ class TextureStorage:
         V = self.t.Vec3
         return MaterialRecord(V(g[0][0], g[0][1], g[0][2]), V(g[1][0], g[1][1], g[1][2]),
                               V(g[2][0], g[2][1], g[2][2]), g[0][3], g[1][3], g[2][3], g[3][0])
+
+
+def _aligned(a: np.ndarray, dtype, align: int = 64) -> np.ndarray:
+    """``a`` flattened into a fresh ``dtype`` array whose data starts on an ``align``-byte boundary.
+
+    The LLVM backend maps numpy memory as it is, and Dr.Jit reads a float4 or uint2 record with one
+    packet load only from an aligned array; from any other it issues a gather per component.
+    """
+    a = np.asarray(a).reshape(-1)
+    raw = np.empty(a.size * np.dtype(dtype).itemsize + align, np.uint8)
+    start = (-raw.ctypes.data) % align
+    out = raw[start:start + a.size * np.dtype(dtype).itemsize].view(dtype)
+    out[:] = a
+    return out
 
 
 def _np_dtype(Float):

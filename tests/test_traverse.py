@@ -86,3 +86,21 @@ def test_skipping_steps_fewer_cells():
         counts[skip] = (tested.numpy(), stepped.numpy())
     assert np.array_equal(counts[False][0], counts[True][0])     # the same triangles tested
     assert counts[True][1].sum() < 0.3 * counts[False][1].sum()
+
+
+def test_triangle_records_are_read_with_packet_loads():
+    """Dr.Jit reads a float4 record in one load only from a 64-byte aligned array; numpy memory
+    it maps as it is would cost a gather per component (6-12% of the primary-ray rate)."""
+    import re
+
+    import drjit as dr
+    from harness.rays import random_rays, random_soup
+    V, F = random_soup(40, seed=8, size=0.06)
+    o, d = random_rays((V, F), 1000, seed=1)
+    q = gridrt.HitQuery((V, F), "moller", grid=8, backend="llvm")
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+        dr.kernel_history()
+        q.run(o, d)
+        ir = [k["ir"].getvalue() for k in dr.kernel_history() if k.get("ir") is not None][-1]
+    assert re.search(r"load <4 x float>", ir)
+    assert not re.search(r"masked\.gather\.v\d+f32", ir)   # no float gathers left in the loop
