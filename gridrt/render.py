@@ -80,6 +80,9 @@ class Renderer:
         # and are frozen only where FREEZE_CUDA_TEXTURES says that works; otherwise they are traced
         # anew each frame (their kernels stay cached).
         self._inputs = {"dev": None if hw_textures else self.storage.dev, "opaque": opaque}
+        if hw_textures:
+            # A frozen function infers its backend from its inputs, and these are all textures.
+            self._inputs["backend"] = dr.zeros(m.UInt32, 1)
         dr.eval()
         dr.sync_thread()
         t2 = time.perf_counter()
