@@ -16,8 +16,9 @@ from .traverse import INVALID, GridConstants, Traverser
 from .whitted import Shader
 
 FREEZE_CUDA_TEXTURES = False
-"""Freeze frames that read CUDA hardware textures (held by the renderer, not passed as inputs);
-``tools/probe_texture_freeze.py`` checks whether this Dr.Jit can replay them."""
+"""Freeze frames that read CUDA hardware textures (held by the renderer, not passed as inputs).
+Dr.Jit 1.5 refuses to record such a frame (``results/gpu/probe_texture_freeze.h200.txt``);
+``tools/probe_texture_freeze.py`` checks a newer Dr.Jit."""
 
 TILE_ROWS = 4
 """Primary rays go down strips this many rows high, so 16 (32) consecutive lanes trace a 4x4 (8x4)

@@ -19,7 +19,7 @@ INVALID = 0xFFFFFFFF
 SKIP_EMPTY_BY_BACKEND = {"llvm": True, "cuda": False}
 """Whether ``Traverser`` skips empty space by default. Measured side by side on paper scenes
 (``benchmarks/bench_skip.py``): frames 0.97-1.53x and primary rays 0.88-1.86x on the CPU; frames
-0.86-1.01x and rays 0.90-1.01x on an H200, where the jump's arithmetic costs more than the cell
+0.92-1.10x and rays 0.89-0.99x on an H200, where the jump's arithmetic costs more than the cell
 steps it saves (docs/performance.md)."""
 SAME_CROSSING = 1e-6
 """Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
