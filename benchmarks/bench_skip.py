@@ -67,7 +67,7 @@ def hit_rates(scene, backend, repeats):
 
 def main(argv=None) -> int:
     import gridrt
-    from gridrt.sceneio import load_scene
+    from harness.bench import scaled_scene
     from harness.measure import Protocol
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -85,12 +85,8 @@ def main(argv=None) -> int:
     print(f"{'scene':<10} {'size':>9} {'grid':>12} {'off fps':>8} {'on fps':>8} {'x':>5} {'same image':>10} "
           f"{'off Mray/s':>10} {'on Mray/s':>10} {'x':>5} {'same hits':>9}")
     for name in a.scene:
-        path = os.path.join(ROOT, "scenes", f"{name}.toml")
-        base = load_scene(path)
-        w = max(1, round(base.camera.width * a.scale))
-        h = max(1, round(base.camera.height * a.scale))
-        grid = None if a.grid == "scene" else ("auto" if a.grid == "auto" else int(a.grid))
-        scene = load_scene(path, width=w, height=h, grid=grid)
+        scene = scaled_scene(name, a.scale, a.grid)
+        w, h = scene.camera.width, scene.camera.height
         r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames))
         rate, same_hits = hit_rates(scene, backend, a.frames)
         print(f"{name:<10} {f'{w}x{h}':>9} {'x'.join(map(str, r.grid.stats.resolution)):>12} "

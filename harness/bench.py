@@ -87,9 +87,19 @@ def hit_rates(scene, backend: str, frames: int, warmup: int) -> dict:
     return {"rays": len(o), "gridrt_mrays": len(o) / gr_s / 1e6, "mitsuba_mrays": len(o) / mi_s / 1e6}
 
 
+def scaled_scene(name: str, scale: float = 1.0, grid: str = "auto"):
+    """scenes/<name>.toml at its resolution times ``scale``; grid 'auto', 'scene' (the file's) or N."""
+    from gridrt.sceneio import load_scene
+    path = os.path.join(ROOT, "scenes", f"{name}.toml")
+    base = load_scene(path)
+    w = max(1, round(base.camera.width * scale))
+    h = max(1, round(base.camera.height * scale))
+    spec = None if grid == "scene" else ("auto" if grid == "auto" else int(grid))
+    return load_scene(path, width=w, height=h, grid=spec)
+
+
 def main(argv=None) -> int:
     import gridrt
-    from gridrt.sceneio import load_scene
 
     ap = argparse.ArgumentParser(prog="python -m harness bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", action="append", help="scene name in scenes/ (repeatable; default: the paper's)")
@@ -110,12 +120,8 @@ def main(argv=None) -> int:
           f"{'gridrt Mray/s':>13} {'Mitsuba Mray/s':>14} {'ratio':>6} {'frame/kernel':>12} {'PSNR':>6}")
     rows = []
     for name in names:
-        path = os.path.join(ROOT, "scenes", f"{name}.toml")
-        base = load_scene(path)
-        w = max(1, round(base.camera.width * a.scale))
-        h = max(1, round(base.camera.height * a.scale))
-        grid = None if a.grid == "scene" else ("auto" if a.grid == "auto" else int(a.grid))
-        scene = load_scene(path, width=w, height=h, grid=grid)
+        scene = scaled_scene(name, a.scale, a.grid)
+        w, h = scene.camera.width, scene.camera.height
         row = {"scene": name, "width": w, "height": h, "backend": backend, "variant": a.variant}
         row.update(frames(scene, backend, a.variant, a.frames, a.warmup))
         row.update(hit_rates(scene, backend, a.frames, a.warmup))
