@@ -76,9 +76,9 @@ class Renderer:
             opaque = {"grid": GridConstants.opaque(self.grid, self.types),
                       "shade": Shader.opaque(scene, self.types), "camera": cam}
         hw_textures = self.backend == "cuda" and self.variant.storage == "texture"
-        # Dr.Jit 1.5 aborts ("jit_var(r0): unknown variable") when a frozen frame takes CUDA
-        # hardware textures as inputs. Such frames read them from the renderer instead (dev None),
-        # and are frozen only where FREEZE_CUDA_TEXTURES says that works; otherwise they are traced
+        # Dr.Jit 1.5 cannot freeze a frame that reads CUDA hardware textures: it aborts ("jit_var(r0):
+        # unknown variable") when they are inputs and refuses to record when they are not. Such
+        # frames read them from the renderer (dev None) and, unless FREEZE_CUDA_TEXTURES, are traced
         # anew each frame (their kernels stay cached).
         self._inputs = {"dev": None if hw_textures else self.storage.dev, "opaque": opaque}
         if hw_textures:
@@ -124,24 +124,25 @@ class Renderer:
         out["inv_size"] = [self.types.Float(x) for x in c["inv_size"]]
         return out
 
+    def _strips(self) -> tuple[int, int, int]:
+        """(width, rows in whole strips of TILE_ROWS, rows of the last, thinner strip or 1)."""
+        w, h = self.scene.camera.width, self.scene.camera.height
+        full = h // TILE_ROWS * TILE_ROWS
+        return w, full, max(h - full, 1)
+
     def _pixel_of_lane(self, lane):
         """(row, col) of the pixel that ``lane`` traces (UInt32 each; see ``TILE_ROWS``)."""
-        w, h = self.scene.camera.width, self.scene.camera.height
-        full = h // TILE_ROWS * TILE_ROWS          # rows in whole strips
-        last = max(h - full, 1)                     # rows of the last, thinner strip
+        w, full, last = self._strips()
         inner = lane < full * w
         rest = lane - full * w
-        strip = lane // (TILE_ROWS * w)
         col = dr.select(inner, lane % (TILE_ROWS * w) // TILE_ROWS, rest // last)
-        row = dr.select(inner, strip * TILE_ROWS + lane % TILE_ROWS, full + rest % last)
+        row = dr.select(inner, lane // (TILE_ROWS * w) * TILE_ROWS + lane % TILE_ROWS, full + rest % last)
         return row, col
 
     def _in_pixel_order(self, values):
         """Per-lane values (one per pixel, lane order) gathered into row-major pixel order."""
-        w, h = self.scene.camera.width, self.scene.camera.height
-        full = h // TILE_ROWS * TILE_ROWS
-        last = max(h - full, 1)
-        pix = dr.arange(self.types.m.UInt32, w * h)
+        w, full, last = self._strips()
+        pix = dr.arange(self.types.m.UInt32, w * self.scene.camera.height)
         row, col = pix // w, pix % w
         lane = dr.select(row < full, row // TILE_ROWS * (TILE_ROWS * w) + col * TILE_ROWS + row % TILE_ROWS,
                          full * w + col * last + (row - full))
@@ -251,7 +252,7 @@ class Renderer:
         traverser = self.shader().tr
         o, d = self._rays(1)
         hit, t, tri, u, v = traverser.closest(o, d)
-        dr.eval(t, tri)
+        dr.eval(t, tri)  # one trace for both
         t, tri = self._in_pixel_order(t), self._in_pixel_order(tri)
         dr.eval(t, tri)
         cam = self.scene.camera

@@ -202,3 +202,17 @@ def test_skipping_empty_cells_keeps_the_image():
     skip = Renderer(scene, "gpu-ii", backend="llvm", skip_empty=True)
     assert skip.grid.empty_reach().max() >= 4
     assert np.array_equal(plain.render(), skip.render())
+
+
+@pytest.mark.parametrize("width,height", [(30, 19), (7, 4), (5, 1), (16, 22)])
+def test_tile_order_covers_every_pixel_once(width, height):
+    """Lanes trace pixels in strips of TILE_ROWS rows (the last one thinner): every pixel once,
+    and the frame's gather puts each lane's value back at its pixel."""
+    import drjit as dr
+    r = Renderer(all_effects_scene(width, height), "gpu-ii", backend="llvm")
+    m = r.types.m
+    row, col = r._pixel_of_lane(dr.arange(m.UInt32, width * height))
+    pixel_of_lane = (row * width + col).numpy()
+    assert np.array_equal(np.sort(pixel_of_lane), np.arange(width * height))
+    back = r._in_pixel_order(m.UInt32(pixel_of_lane)).numpy()
+    assert np.array_equal(back, np.arange(width * height))
