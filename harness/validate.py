@@ -80,7 +80,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m harness validate", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", action="append", help="scene name (scenes/NAME.toml) or path; repeatable; "
                     "default: every scenes/*.toml")
-    ap.add_argument("--variant", action="append", help="gridrt variant; repeatable; default: all")
+    ap.add_argument("--variant", action="append", help="gridrt variant; repeatable; default: every variant "
+                    "of the backend")
     ap.add_argument("--backend", choices=("llvm", "cuda"), default=None,
                     help="Dr.Jit backend for gridrt and Mitsuba (default: cuda when a GPU is present)")
     ap.add_argument("--width", type=int, default=256,
@@ -97,7 +98,8 @@ def main(argv=None) -> int:
     from . import mitsuba_ref as mr
 
     backend = gbackend.resolve(args.backend)
-    variants = args.variant or list(gridrt.variants.NAMES)
+    # By default the variants of this backend: cpu-ii is RT(CPU-ii), the LLVM backend's only.
+    variants = args.variant or [v for v in gridrt.variants.NAMES if gridrt.variants.get(v).backend in (None, backend)]
     for v in variants:
         gridrt.variants.get(v)  # unknown names fail before any work
     paths = _scene_paths(args.scene)
