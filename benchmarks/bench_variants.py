@@ -2,7 +2,7 @@
 
     python benchmarks/bench_variants.py [--scene scenes/Pri_V.toml] [--backend cuda|llvm] [--frames 20]
         [--save DIR]   # also write each variant's image as DIR/<scene>-<variant>.npy
-        [--general]    # also time the kernel with every effect compiled in (variant+all)
+        [--general]    # also time the kernel with every effect compiled in (variant+all), in turn
 
 Prints one line per variant: grid, median frame ms and fps, median kernel ms, frame/kernel ratio.
 """
@@ -14,19 +14,26 @@ import sys
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
 
 def bench(scene, variant, backend=None, frames=20, warmup=3, general=False):
+    """(renderer, image, median frame s, median kernel s) of the specialised kernel, and with
+    general=True the same for the all-effects one too, the two timed frame by frame in turn."""
     from gridrt import Renderer
-    r = Renderer(scene, variant, backend=backend, general=general)
-    img = None
-    for _ in range(warmup):
-        img = r.render()
-    walls, kernels = [], []
-    for _ in range(frames):
-        r.render()
-        walls.append(r.stats["frame_seconds"])
-        kernels.append(r.stats["kernel_seconds"])
-    return r, img, float(np.median(walls)), float(np.median(kernels))
+    from harness.measure import Protocol, time_interleaved
+    rs = {"special": Renderer(scene, variant, backend=backend)}
+    if general:
+        rs["general"] = Renderer(scene, variant, backend=backend, general=True)
+    img = {}
+
+    def frame(name):
+        def run():
+            img[name] = rs[name].render()
+            return {"wall": rs[name].stats["frame_seconds"], "kernel": rs[name].stats["kernel_seconds"]}
+        return run
+    t = time_interleaved({name: frame(name) for name in rs}, Protocol(warmup, frames))
+    return {name: (rs[name], img[name], t[name]["wall_s"]["median"], t[name]["kernel_s"]["median"]) for name in rs}
 
 
 def main(argv=None) -> int:
@@ -57,13 +64,12 @@ def main(argv=None) -> int:
         except gridrt.backend.BackendError as e:
             print(f"{v:<11} {vb:<7} left out: {str(e).split(';')[0]}", flush=True)
             continue
-        r, img, wall, kern = bench(scene, v, vb, a.frames)
-        print(f"{v:<11} {vb:<7} {'x'.join(map(str, r.grid.stats.resolution)):<10} {wall * 1e3:>9.2f} {1 / wall:>8.1f} "
-              f"{kern * 1e3:>10.2f} {wall / kern if kern else float('nan'):>12.2f}", flush=True)
-        if a.general:
-            rg, _, gwall, gkern = bench(scene, v, vb, a.frames, general=True)
-            print(f"{v + '+all':<11} {vb:<7} {'x'.join(map(str, rg.grid.stats.resolution)):<10} {gwall * 1e3:>9.2f} "
-                  f"{1 / gwall:>8.1f} {gkern * 1e3:>10.2f} {gwall / gkern if gkern else float('nan'):>12.2f}", flush=True)
+        runs = bench(scene, v, vb, a.frames, general=a.general)
+        for name, (r, img, wall, kern) in runs.items():
+            label = v if name == "special" else v + "+all"
+            print(f"{label:<11} {vb:<7} {'x'.join(map(str, r.grid.stats.resolution)):<10} {wall * 1e3:>9.2f} "
+                  f"{1 / wall:>8.1f} {kern * 1e3:>10.2f} {wall / kern if kern else float('nan'):>12.2f}", flush=True)
+        img = runs["special"][1]
         if a.save:
             os.makedirs(a.save, exist_ok=True)
             np.save(os.path.join(a.save, f"{scene.name}-{v}.npy"), img)
