@@ -12,7 +12,7 @@ from . import variants as _variants
 from .grid import build_grid
 from .layout import STORAGES, Types, bind
 from .scene import Scene
-from .traverse import INVALID, GridConstants, Traverser
+from .traverse import INVALID, TESTS_PER_ITERATION, GridConstants, Traverser
 from .whitted import Shader
 
 FREEZE_CUDA_TEXTURES = False
@@ -67,6 +67,8 @@ class Renderer:
         self.storage = STORAGES[self.variant.storage](scene, self.grid, self.types)
         self.general = general
         self.skip_empty = skip_empty
+        # Fixed now: frames that are traced anew (CUDA textures) must keep what the first one had.
+        self._per_iteration = TESTS_PER_ITERATION[self.backend]
         opaque = None
         if not self.variant.literals:
             V, F = self.types.Vec3, self.types.Float
@@ -103,7 +105,7 @@ class Renderer:
         opaque = inputs["opaque"]
         storage = self.storage if inputs["dev"] is None else bind(self.storage, inputs["dev"])
         gc = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
-        traverser = Traverser(storage, gc, self.variant.intersector, self.skip_empty)
+        traverser = Traverser(storage, gc, self.variant.intersector, self.skip_empty, self._per_iteration)
         return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general)
 
     def _camera_values(self) -> dict:

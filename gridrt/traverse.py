@@ -18,9 +18,14 @@ from .grid import Grid
 INVALID = 0xFFFFFFFF
 SKIP_EMPTY_BY_BACKEND = {"llvm": True, "cuda": False}
 """Whether ``Traverser`` skips empty space by default. Measured side by side on paper scenes
-(``benchmarks/bench_skip.py``): frames 0.97-1.53x and primary rays 0.88-1.86x on the CPU; frames
+(``benchmarks/bench_traversal.py``): frames 1.04-1.71x and primary rays 1.00-1.97x on the CPU; frames
 0.92-1.10x and rays 0.89-0.99x on an H200, where the jump's arithmetic costs more than the cell
 steps it saves (docs/performance.md)."""
+TESTS_PER_ITERATION = {"llvm": 2, "cuda": 1}
+"""Triangle tests one iteration of the closest-hit and any-hit loops may make before it steps.
+Two on the CPU: frames 1.00-1.06x and primary rays 1.00-1.08x side by side
+(``benchmarks/bench_traversal.py --knob tests``; three or four gained less); one on CUDA, the
+configuration measured there."""
 SAME_CROSSING = 1e-6
 """Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
 
@@ -69,15 +74,19 @@ class Traverser:
     storage: a ``gridrt.layout`` storage; gc: GridConstants; intersector: a name of
     ``gridrt.intersect.NAMES``; skip_empty: jump over blocks of empty cells (``Grid.empty_reach``)
     instead of stepping through them one by one (the paper's plain 3D-DDA); None: the backend's
-    default, ``SKIP_EMPTY_BY_BACKEND``.
+    default, ``SKIP_EMPTY_BY_BACKEND``; per_iteration: triangle tests per loop iteration (None: the
+    backend's ``TESTS_PER_ITERATION``).
     """
 
-    def __init__(self, storage, gc: GridConstants, intersector: str, skip_empty: bool | None = None):
+    def __init__(self, storage, gc: GridConstants, intersector: str, skip_empty: bool | None = None,
+                 per_iteration: int | None = None):
         self.s, self.gc, self.name = storage, gc, isect.check_name(intersector)
         self.t = storage.t
+        backend = dr.backend_v(self.t.Float).name.lower()
         if skip_empty is None:
-            skip_empty = SKIP_EMPTY_BY_BACKEND[dr.backend_v(self.t.Float).name.lower()]
+            skip_empty = SKIP_EMPTY_BY_BACKEND[backend]
         self.skip_empty = bool(skip_empty)
+        self.per_iteration = TESTS_PER_ITERATION[backend] if per_iteration is None else int(per_iteration)
 
     # -- DDA set-up and stepping ---------------------------------------------------------------
     def _setup(self, o, d, tmin, tmax, active):
@@ -191,8 +200,8 @@ class Traverser:
         count=True appends the work per ray: triangles tested, cells stepped and loop iterations
         (UInt32 each); it is compiled in only then.
 
-        One loop whose every iteration tests the next triangle of the current cell, if any is
-        left, and then steps to the next cell if none is: lanes of a SIMD packet or a warp stay
+        One loop whose every iteration tests the next triangle (or the next ``per_iteration``) of
+        the current cell, if any is left, and then steps to the next cell if none is: lanes of a SIMD packet or a warp stay
         busy although their cells hold different numbers of triangles (nested loops would idle
         them until the fullest cell of the packet is done), and leaving a cell costs no iteration
         of its own.
@@ -215,18 +224,19 @@ class Traverser:
         while search:
             if count:
                 iterations += 1
-            if k < end:
-                tri = self.s.ref(k)
-                v0, v1, v2 = self.s.triangle(tri)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, dr.minimum(hi_t, best_t))
-                hit &= th < best_t
-                best_t = dr.select(hit, th, best_t)
-                best_tri = dr.select(hit, tri, best_tri)
-                best_u = dr.select(hit, u, best_u)
-                best_v = dr.select(hit, v, best_v)
-                k += 1
-                if count:
-                    tested += 1
+            for _ in range(self.per_iteration):
+                if k < end:
+                    tri = self.s.ref(k)
+                    v0, v1, v2 = self.s.triangle(tri)
+                    hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, dr.minimum(hi_t, best_t))
+                    hit &= th < best_t
+                    best_t = dr.select(hit, th, best_t)
+                    best_tri = dr.select(hit, tri, best_tri)
+                    best_u = dr.select(hit, u, best_u)
+                    best_v = dr.select(hit, v, best_v)
+                    k += 1
+                    if count:
+                        tested += 1
             if k >= end:
                 t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(k, end))
                 search &= (best_t > t_exit) & (t_exit <= t1) & inside
@@ -247,13 +257,14 @@ class Traverser:
         blocked = m.Bool(False)
         k, end = self.s.cell(self._cell_index(cell), search)
         while search:
-            if k < end:
-                tri = self.s.ref(k)
-                v0, v1, v2 = self.s.triangle(tri)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
-                blocked |= hit
-                search &= ~hit
-                k += 1
+            for _ in range(self.per_iteration):
+                if search & (k < end):
+                    tri = self.s.ref(k)
+                    v0, v1, v2 = self.s.triangle(tri)
+                    hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+                    blocked |= hit
+                    search &= ~hit
+                    k += 1
             if search & (k >= end):
                 t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(k, end))
                 search &= (t_exit <= t1) & inside

@@ -126,14 +126,19 @@ def diffuse_only_scene():
     return s.replace(materials=mats)
 
 
-def test_kernel_carries_only_the_scene_effects():
+def test_kernel_carries_only_the_scene_effects(monkeypatch):
+    # One triangle test per loop iteration: the specialised kernel's shadow loop (any hit) and the
+    # general one's (transmittance) are different code, and unrolled tests would make that swap,
+    # not the effects left out, dominate the operation counts.
+    from gridrt import traverse
+    monkeypatch.setitem(traverse.TESTS_PER_ITERATION, "llvm", 1)
     diffuse = diffuse_only_scene()
     assert not any(diffuse.features()[k] for k in ("reflection", "refraction", "transmittance", "specular"))
     special = Renderer(diffuse, "gpu-ii", backend="llvm", freeze=False)
     general = Renderer(diffuse, "gpu-ii", backend="llvm", general=True, freeze=False)
     full = Renderer(all_effects_scene(48, 36), "gpu-ii", backend="llvm", freeze=False)
     ops_special, ops_general, ops_full = _kernel_ops(special), _kernel_ops(general), _kernel_ops(full)
-    # Measured: 1878 operations specialised, 2451 general; the traversal loops dominate both.
+    # Measured: 2231 operations specialised, 2848 general; the traversal loops dominate both.
     assert ops_special < 0.85 * ops_full
     assert ops_special < 0.85 * ops_general
     np.testing.assert_allclose(special.render(), general.render(), atol=1e-6)

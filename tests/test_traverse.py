@@ -24,8 +24,9 @@ def test_counting_work_leaves_hits_unchanged():
     assert np.all(tested[hit] >= 1)                 # a hit needs a test
     assert tested.max() <= len(f) * 36              # at most every reference of every cell
     assert stepped.max() <= 3 * 6                   # a ray crosses at most nx + ny + nz cells
-    # an iteration tests a triangle, steps a cell or both
-    assert np.all((iters >= np.maximum(tested, stepped)) & (iters <= tested + stepped))
+    # an iteration tests up to per_iteration triangles, steps a cell, or both
+    n = q.traverser.per_iteration
+    assert np.all((iters >= np.maximum(-(-tested // n), stepped)) & (iters <= tested + stepped))
     assert np.any(iters < tested + stepped)
 
 

@@ -30,7 +30,7 @@ nproc > "$work/cpus.txt"
 step bench 170 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
   --skip both --json "$work/hits.json"
-step skip 80 python3 benchmarks/bench_skip.py --backend cuda --frames 10
+step skip 80 python3 benchmarks/bench_traversal.py --backend cuda --frames 10
 step probe 60 python3 tools/probe_texture_freeze.py
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 for s in Pri_V Bunny; do

@@ -1,0 +1,126 @@
+"""A traversal knob on against off, side by side in one run.
+
+    python benchmarks/bench_traversal.py [--knob skip|tests] [--scene Bunny Dragon ...] [--variant gpu-ii]
+                                         [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
+
+Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
+two triangle tests per loop iteration against one (``traverse.TESTS_PER_ITERATION``).
+Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
+and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
+rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
+Prints medians, the on/off ratios, and whether the two images and the two sets of hits are
+identical (they must be: both knobs change how the cells are walked, never the answer).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+
+@contextlib.contextmanager
+def knob(name: str, on: bool, backend: str):
+    """Keyword arguments for Renderer/HitQuery with the knob set; module settings held meanwhile."""
+    from gridrt import traverse
+    if name == "skip":
+        yield {"skip_empty": on}
+        return
+    saved = traverse.TESTS_PER_ITERATION[backend]
+    traverse.TESTS_PER_ITERATION[backend] = 2 if on else 1   # read when a loop is traced
+    try:
+        yield {}
+    finally:
+        traverse.TESTS_PER_ITERATION[backend] = saved
+
+
+def frames(scene, variant, backend, protocol, name):
+    from gridrt import Renderer
+    from harness.measure import time_interleaved
+    rs = {}
+    for on in (False, True):
+        with knob(name, on, backend) as kw:
+            rs[on] = Renderer(scene, variant, backend=backend, **kw)
+            rs[on].render()  # traced (and frozen) with the knob set
+    images = {}
+
+    def render(on):
+        def run():
+            images[on] = rs[on].render()
+            return {"wall": rs[on].stats["frame_seconds"], "kernel": rs[on].stats["kernel_seconds"]}
+        return run
+    t = time_interleaved({on: render(on) for on in rs}, protocol)
+    same = bool(np.array_equal(images[False], images[True]))
+    return rs[True], {on: t[on]["wall_s"]["median"] for on in rs}, same
+
+
+def hit_rates(scene, backend, repeats, name):
+    import drjit as dr
+
+    import gridrt
+    o, d = scene.camera.primary_rays()
+    qs = {}
+    for on in (False, True):
+        with knob(name, on, backend) as kw:
+            qs[on] = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend, **kw)
+    t = qs[True].types
+    O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, a])) for a in range(3)])
+    D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, a])) for a in range(3)])
+    dr.eval(O, D)
+    secs, hits = {False: [], True: []}, {}
+    for i in range(repeats + 1):
+        for on, q in qs.items():
+            t0 = time.perf_counter()
+            res = q.traverser.closest(O, D)
+            dr.eval(res)
+            dr.sync_thread()
+            if i:
+                secs[on].append(time.perf_counter() - t0)
+            else:
+                hits[on] = [a.numpy() for a in res]
+    same = all(np.array_equal(a, b) for a, b in zip(hits[False], hits[True]))
+    return {on: len(o) / statistics.median(s) / 1e6 for on, s in secs.items()}, same
+
+
+def main(argv=None) -> int:
+    import gridrt
+    from harness.bench import scaled_scene
+    from harness.measure import Protocol
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--knob", choices=("skip", "tests"), default="skip")
+    ap.add_argument("--scene", nargs="+", default=["Pri_V", "Dist_III", "Alexandra", "Bunny", "Dragon", "Buddha"])
+    ap.add_argument("--variant", default="gpu-ii")
+    ap.add_argument("--backend", choices=("llvm", "cuda"))
+    ap.add_argument("--scale", type=float, default=1.0, help="resolution factor (default 1: the paper's)")
+    ap.add_argument("--grid", default="auto", help="'auto' (default), 'scene' (the file's), or N")
+    ap.add_argument("--frames", type=int, default=7)
+    ap.add_argument("--warmup", type=int, default=2)
+    a = ap.parse_args(argv)
+    backend = gridrt.backend.resolve(gridrt.variants.get(a.variant).backend or a.backend)
+    what = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1"}[a.knob]
+    print(f"{what}, {a.variant}, on {gridrt.backend.device_name(backend)}; "
+          f"medians of {a.frames} after {a.warmup} warm-up, taken in turn")
+    print(f"{'scene':<10} {'size':>9} {'grid':>12} {'off fps':>8} {'on fps':>8} {'x':>5} {'same image':>10} "
+          f"{'off Mray/s':>10} {'on Mray/s':>10} {'x':>5} {'same hits':>9}")
+    for name in a.scene:
+        scene = scaled_scene(name, a.scale, a.grid)
+        w, h = scene.camera.width, scene.camera.height
+        r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames), a.knob)
+        rate, same_hits = hit_rates(scene, backend, a.frames, a.knob)
+        print(f"{name:<10} {f'{w}x{h}':>9} {'x'.join(map(str, r.grid.stats.resolution)):>12} "
+              f"{1 / wall[False]:>8.1f} {1 / wall[True]:>8.1f} {wall[False] / wall[True]:>5.2f} {str(same_img):>10} "
+              f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} {str(same_hits):>9}",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
