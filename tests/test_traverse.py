@@ -26,7 +26,7 @@ def test_counting_work_leaves_hits_unchanged():
     assert stepped.max() <= 3 * 6                   # a ray crosses at most nx + ny + nz cells
     # an iteration tests up to per_iteration triangles, steps a cell, or both
     n = q.traverser.per_iteration
-    assert np.all((iters >= np.maximum(-(-tested // n), stepped)) & (iters <= tested + stepped))
+    assert np.all((iters >= np.maximum((tested + n - 1) // n, stepped)) & (iters <= tested + stepped))
     assert np.any(iters < tested + stepped)
 
 
