@@ -1,10 +1,12 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests] [--scene Bunny Dragon ...] [--variant gpu-ii]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned] [--scene Bunny Dragon ...] [--variant gpu-ii]
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
-two triangle tests per loop iteration against one (``traverse.TESTS_PER_ITERATION``).
+two triangle tests per loop iteration against one (``traverse.TESTS_PER_ITERATION``); ``aligned``,
+storage arrays on 64-byte boundaries (``layout._aligned``) against arrays 4 bytes off them, which
+the LLVM backend reads with one gather per record component instead of packet loads.
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
@@ -29,9 +31,18 @@ sys.path.insert(0, ROOT)
 @contextlib.contextmanager
 def knob(name: str, on: bool, backend: str):
     """Keyword arguments for Renderer/HitQuery with the knob set; module settings held meanwhile."""
-    from gridrt import traverse
+    from gridrt import layout, traverse
     if name == "skip":
         yield {"skip_empty": on}
+        return
+    if name == "aligned":
+        aligned = layout._aligned
+        if not on:
+            layout._aligned = lambda a, dtype, align=64: _misaligned(aligned(a, dtype, align))
+        try:
+            yield {}
+        finally:
+            layout._aligned = aligned
         return
     saved = traverse.TESTS_PER_ITERATION[backend]
     traverse.TESTS_PER_ITERATION[backend] = 2 if on else 1   # read when a loop is traced
@@ -39,6 +50,15 @@ def knob(name: str, on: bool, backend: str):
         yield {}
     finally:
         traverse.TESTS_PER_ITERATION[backend] = saved
+
+
+def _misaligned(a: np.ndarray) -> np.ndarray:
+    """A copy of ``a`` whose data starts 4 bytes past a 64-byte boundary."""
+    raw = np.empty(a.nbytes + 68, np.uint8)
+    start = (-raw.ctypes.data) % 64 + 4
+    out = raw[start:start + a.nbytes].view(a.dtype)
+    out[:] = a
+    return out
 
 
 def frames(scene, variant, backend, protocol, name):
@@ -95,7 +115,7 @@ def main(argv=None) -> int:
     from harness.measure import Protocol
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--knob", choices=("skip", "tests"), default="skip")
+    ap.add_argument("--knob", choices=("skip", "tests", "aligned"), default="skip")
     ap.add_argument("--scene", nargs="+", default=["Pri_V", "Dist_III", "Alexandra", "Bunny", "Dragon", "Buddha"])
     ap.add_argument("--variant", default="gpu-ii")
     ap.add_argument("--backend", choices=("llvm", "cuda"))
@@ -105,7 +125,8 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=2)
     a = ap.parse_args(argv)
     backend = gridrt.backend.resolve(gridrt.variants.get(a.variant).backend or a.backend)
-    what = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1"}[a.knob]
+    what = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
+            "aligned": "aligned storage against misaligned"}[a.knob]
     print(f"{what}, {a.variant}, on {gridrt.backend.device_name(backend)}; "
           f"medians of {a.frames} after {a.warmup} warm-up, taken in turn")
     print(f"{'scene':<10} {'size':>9} {'grid':>12} {'off fps':>8} {'on fps':>8} {'x':>5} {'same image':>10} "
