@@ -91,7 +91,8 @@ def test_skipping_steps_fewer_cells():
 
 def test_triangle_records_are_read_with_packet_loads():
     """Dr.Jit reads a float4 record in one load only from a 64-byte aligned array; numpy memory
-    it maps as it is would cost a gather per component (11-24% of the primary-ray rate, results/aligned.cpu-ii.amd-epyc-2c.txt)."""
+    it maps as it is would cost a gather per component (11-24% of the primary-ray rate,
+    results/aligned.cpu-ii.amd-epyc-2c.txt)."""
     import re
 
     import drjit as dr
