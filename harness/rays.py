@@ -134,21 +134,31 @@ def aimed_rays(vertices, faces, n: int, seed: int = 0, *, distance: float = 2.0)
     the target minus the origin (non-unit), so t is about 1 at the aimed point, unless something
     closer is in the way.
     """
-    V = np.asarray(vertices, np.float64)
-    F = np.asarray(faces, np.int64)
-    rng = np.random.default_rng(seed)
-    n = int(n)
-    lo, hi = _box((V, F))
-    centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo)) or 1.0
-    tri = rng.integers(0, len(F), n)
+    V, F, rng, n, tri = _targets(vertices, faces, n, seed)
     a, b = rng.random(n), rng.random(n)
     flip = a + b > 1
     a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
     p = (1 - a - b)[:, None] * V[F[tri, 0]] + a[:, None] * V[F[tri, 1]] + b[:, None] * V[F[tri, 2]]
+    o = _around(V, F, n, rng, distance)
+    return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(p - o, np.float32)
+
+
+def _targets(vertices, faces, n: int, seed: int):
+    """(V float64, F int64, rng, n, tri): the mesh, the generator, and n random triangle indices."""
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    rng = np.random.default_rng(seed)
+    n = int(n)
+    return V, F, rng, n, rng.integers(0, len(F), n)
+
+
+def _around(V, F, n: int, rng, distance: float) -> np.ndarray:
+    """(n, 3) points uniform on a sphere of ``distance`` box diagonals around the mesh's box centre."""
+    lo, hi = _box((V, F))
+    centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo)) or 1.0
     s = rng.standard_normal((n, 3))
     s /= np.linalg.norm(s, axis=1, keepdims=True)
-    o = centre + distance * diag * s
-    return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(p - o, np.float32)
+    return centre + distance * diag * s
 
 
 def edge_rays(vertices, faces, n: int, seed: int = 0, *, distance: float = 2.0,
@@ -159,21 +169,13 @@ def edge_rays(vertices, faces, n: int, seed: int = 0, *, distance: float = 2.0,
     ``aimed_rays``, or the given (n, 3) ``origins`` (say, points inside a closed mesh: from there
     every ray must hit, whereas a ray from outside may pass a silhouette edge on the outside).
     """
-    V = np.asarray(vertices, np.float64)
-    F = np.asarray(faces, np.int64)
-    rng = np.random.default_rng(seed)
-    n = int(n)
-    lo, hi = _box((V, F))
-    centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo)) or 1.0
-    tri = rng.integers(0, len(F), n)
+    V, F, rng, n, tri = _targets(vertices, faces, n, seed)
     k = rng.integers(0, 3, n)
     a, b = V[F[tri, k]], V[F[tri, (k + 1) % 3]]
     w = rng.random(n)[:, None]
     w[rng.random(n) < 0.2] = 0.0          # a vertex
     p = (1 - w) * a + w * b
-    s = rng.standard_normal((n, 3))
-    s /= np.linalg.norm(s, axis=1, keepdims=True)
-    o = centre + distance * diag * s
+    o = _around(V, F, n, rng, distance)
     if origins is not None:
         o = np.asarray(origins, np.float64).reshape(n, 3)
     return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(p - o, np.float32)
