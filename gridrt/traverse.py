@@ -289,6 +289,18 @@ class Traverser:
         return own
 
     @dr.syntax
+    def _crossing(self, ray, cell, k, active, lo_t, hi_t):
+        """The ray against reference k of ``cell``: (tri, t, u, v, own), own where it hits there
+        and ``cell`` holds the crossing (``_owns``; tested only for hits, it is double precision)."""
+        tri = self.s.ref(k, active)
+        v0, v1, v2 = self.s.triangle(tri, active)
+        hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+        own = active & hit
+        if own:
+            own &= self._owns(cell, v0, v1, v2, u, v)
+        return tri, th, u, v, own
+
+    @dr.syntax
     def transmittance(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
         """Product of (1 - opacity) over every triangle crossed in [tmin, tmax]: Float."""
         t, m = self.t, self.t.m
@@ -302,12 +314,7 @@ class Traverser:
             start, end = self.s.cell(self._cell_index(cell), search)
             k = m.UInt32(start)
             while search & (k < end):
-                tri = self.s.ref(k, search)
-                v0, v1, v2 = self.s.triangle(tri, search)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
-                own = search & hit
-                if own:
-                    own &= self._owns(cell, v0, v1, v2, u, v)
+                tri, th, u, v, own = self._crossing(ray, cell, k, search, lo_t, hi_t)
                 # A ray through a shared edge or vertex hits every triangle there at one t: that
                 # is one crossing of the surface, not several.
                 own &= dr.abs(th - last_t) > SAME_CROSSING * dr.abs(th)
@@ -338,12 +345,7 @@ class Traverser:
             start, end = self.s.cell(self._cell_index(cell), search)
             k = m.UInt32(start)
             while search & (k < end):
-                tri = self.s.ref(k, search)
-                v0, v1, v2 = self.s.triangle(tri, search)
-                hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
-                own = search & hit
-                if own:
-                    own &= self._owns(cell, v0, v1, v2, u, v)
+                tri, th, u, v, own = self._crossing(ray, cell, k, search, lo_t, hi_t)
                 slot = dr.scatter_inc(counts, idx, own)
                 keep = own & (slot < capacity)
                 j = idx * capacity + slot
