@@ -81,13 +81,15 @@ def _unit(a: np.ndarray) -> np.ndarray:
     return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
-def _grid_faces(rows: int, cols: int, wrap_cols: bool, offset: int = 0) -> np.ndarray:
-    """Two triangles per cell of a (rows+1) x cols(+1) vertex lattice, row-major."""
+def _grid_faces(rows: int, cols: int, wrap_cols: bool, offset: int = 0, wrap_rows: bool = False) -> np.ndarray:
+    """Two triangles per cell of a (rows(+1)) x cols(+1) vertex lattice, row-major; a wrapped axis
+    has no extra lattice line and its last cells close onto the first line."""
     width = cols if wrap_cols else cols + 1
     i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-    a = i * width + j
-    b = i * width + (j + 1) % width if wrap_cols else a + 1
-    c, d = a + width, b + width
+    i_next = (i + 1) % rows if wrap_rows else i + 1
+    j_next = (j + 1) % width if wrap_cols else j + 1
+    a, b = i * width + j, i * width + j_next
+    c, d = i_next * width + j, i_next * width + j_next
     tris = np.stack([np.stack([a, c, b], -1), np.stack([b, c, d], -1)], 2)
     return tris.reshape(-1, 3) + offset
 
@@ -117,13 +119,8 @@ def torus(name, mat, major, minor, n_major, n_minor) -> Mesh:
     n = np.stack([np.cos(ww) * np.cos(uu), np.sin(ww), -np.cos(ww) * np.sin(uu)], -1).reshape(-1, 3)
     centre = np.stack([np.cos(uu), 0 * uu, -np.sin(uu)], -1).reshape(-1, 3) * major
     v = centre + minor * n
-    # rows = major steps (wrapping), columns = minor steps (wrapping)
-    i, j = np.meshgrid(np.arange(n_major), np.arange(n_minor), indexing="ij")
-    a = i * n_minor + j
-    b = i * n_minor + (j + 1) % n_minor
-    c = ((i + 1) % n_major) * n_minor + j
-    d = ((i + 1) % n_major) * n_minor + (j + 1) % n_minor
-    f = np.stack([np.stack([a, c, b], -1), np.stack([b, c, d], -1)], 2).reshape(-1, 3)
+    # rows = major steps, columns = minor steps, both wrapping
+    f = _grid_faces(n_major, n_minor, wrap_cols=True, wrap_rows=True)
     return Mesh(name, v, f, [mat] * len(f), n)
 
 
@@ -138,11 +135,8 @@ def _flat_quads(corners_list, k, mats):
         a, b = np.meshgrid(s, s, indexing="ij")
         vs.append((o + a[..., None] * eu + b[..., None] * ev).reshape(-1, 3))
         ns.append(np.broadcast_to(_unit(np.cross(eu, ev)), vs[-1].shape))
-        # lattice rows run along eu; (a, c, b) below is counter-clockwise about eu x ev
-        i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
-        p = i * (k + 1) + j
-        q, r, t = p + (k + 1), p + 1, p + (k + 1) + 1
-        fs.append(np.stack([np.stack([p, q, r], -1), np.stack([r, q, t], -1)], 2).reshape(-1, 3) + base)
+        # lattice rows run along eu; _grid_faces' (a, c, b) is counter-clockwise about eu x ev
+        fs.append(_grid_faces(k, k, wrap_cols=False, offset=base))
         ms += [m] * (2 * k * k)
         base += len(vs[-1])
     return np.vstack(vs), np.vstack(fs), ms, np.vstack(ns)
@@ -259,12 +253,7 @@ def torus_knot(name, mat, p, q, scale, tube, n_seg, n_tube) -> Mesh:
     w = 2 * np.pi * np.arange(n_tube) / n_tube
     nrm = (np.cos(w)[None, :, None] * normal[:, None] + np.sin(w)[None, :, None] * binormal[:, None])
     v = (c[:, None] + tube * nrm).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n_seg), np.arange(n_tube), indexing="ij")
-    a = i * n_tube + j
-    b = i * n_tube + (j + 1) % n_tube
-    cc = ((i + 1) % n_seg) * n_tube + j
-    d = ((i + 1) % n_seg) * n_tube + (j + 1) % n_tube
-    f = np.stack([np.stack([a, cc, b], -1), np.stack([b, cc, d], -1)], 2).reshape(-1, 3)
+    f = _grid_faces(n_seg, n_tube, wrap_cols=True, wrap_rows=True)
     mesh = Mesh(name, v, f, [mat] * len(f), nrm.reshape(-1, 3))
     if _signed_volume(mesh) < 0:          # the frame's handedness decides the winding
         mesh.f = mesh.f[:, ::-1].copy()
