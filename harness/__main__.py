@@ -21,7 +21,12 @@ def main(argv=None) -> int:
         print("usage: python -m harness {" + ",".join(COMMANDS) + "} [options]", file=sys.stderr)
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     module = importlib.import_module(COMMANDS[argv[0]])
-    return int(module.main(argv[1:]) or 0)
+    from gridrt import BackendError
+    try:
+        return int(module.main(argv[1:]) or 0)
+    except BackendError as e:  # the backend asked for cannot run here: say why, as a usage error
+        print(f"{argv[0]}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

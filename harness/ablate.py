@@ -497,12 +497,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    from gridrt import BackendError, backend as gbackend
-    try:
-        backend = gbackend.resolve(args.backend)
-    except BackendError as e:
-        print(f"ablate: {e}", file=sys.stderr)
-        return 2
+    from gridrt import backend as gbackend
+    backend = gbackend.resolve(args.backend)
     store = RunStore(os.path.join(args.results, "runs"), platform_slug())
     folder = os.path.join(args.results, "ablation")
     tag = f"{store.slug}.{backend}"

@@ -191,7 +191,7 @@ def print_table(rows, out=sys.stdout):
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    from gridrt import BackendError, SceneError
+    from gridrt import SceneError
     from .rays import primary_rays, random_rays
 
     try:
@@ -207,12 +207,8 @@ def main(argv=None) -> int:
         ray_sets[f"primary {w}x{len(o) // w}"] = (o, d)
     if args.rays in ("random", "both"):
         ray_sets[f"random {args.random_count}"] = random_rays(scene, args.random_count, args.seed)
-    try:
-        from gridrt import backend as gbackend
-        backend = gbackend.resolve(args.backend)
-    except BackendError as e:
-        print(f"hits: {e}", file=sys.stderr)
-        return 2
+    from gridrt import backend as gbackend
+    backend = gbackend.resolve(args.backend)
     print(f"scene {scene.name} ({os.path.relpath(path)}): {scene.num_triangles} triangles; gridrt on {backend} "
           f"({args.precision}, grid {scene.grid if args.grid == 'scene' else args.grid!r}); Embree robust, one "
           f"thread (embreex); median of {args.repeats} calls after a warm-up, numpy rays in, hits out, builds excluded")

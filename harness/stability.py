@@ -1120,11 +1120,7 @@ def main(argv=None) -> int:
     if args.rays <= 0 or args.repeats < 0 or args.max_bytes <= 0:
         p.error("--rays and --max-bytes must be positive, --repeats >= 0")
     t0 = time.perf_counter()
-    try:
-        tr = Tracer(args.backend, args.repeats)
-    except gridrt.BackendError as e:
-        print(f"stability: {e}", file=sys.stderr)
-        return 2
+    tr = Tracer(args.backend, args.repeats)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)
     tables = run_cases(tr, args.cases, args.rays, args.max_bytes, log)
     command = "python -m harness stability " + " ".join(argv if argv is not None else sys.argv[1:])

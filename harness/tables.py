@@ -686,12 +686,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    from gridrt import BackendError, backend as gbackend
-    try:
-        backend = gbackend.resolve(args.backend)
-    except BackendError as e:
-        print(f"tables: {e}", file=sys.stderr)
-        return 2
+    from gridrt import backend as gbackend
+    backend = gbackend.resolve(args.backend)
     unknown = sorted(set(args.scenes or ()) - set(PAPER_SCENES))
     if unknown:
         print(f"tables: unknown scenes {unknown}; the paper's are {', '.join(PAPER_SCENES)}", file=sys.stderr)
