@@ -90,10 +90,7 @@ def hit_rates(scene, backend, repeats, name):
     for on in (False, True):
         with knob(name, on, backend) as kw:
             qs[on] = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend, **kw)
-    t = qs[True].types
-    O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, a])) for a in range(3)])
-    D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, a])) for a in range(3)])
-    dr.eval(O, D)
+    O, D = qs[True].device_rays(o, d)
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):
         for on, q in qs.items():

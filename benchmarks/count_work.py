@@ -11,8 +11,6 @@ import argparse
 import os
 import sys
 
-import numpy as np
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -37,9 +35,7 @@ def main(argv=None) -> int:
     for g, skip in ((g, skip) for g in a.grid for skip in (False, True)):
         q = gridrt.HitQuery(scene, a.intersector, grid="auto" if g == "auto" else int(g), backend=a.backend,
                             skip_empty=skip)
-        t = q.types
-        O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
-        D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
+        O, D = q.device_rays(o, d)
         *_, tested, stepped, iters = q.traverser.closest(O, D, count=True)
         tested, stepped, iters = tested.numpy(), stepped.numpy(), iters.numpy()
         inside = iters > 0

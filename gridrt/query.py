@@ -121,6 +121,20 @@ class HitQuery:
         self.traverser = Traverser(self.storage, GridConstants.of(self.grid, self.types, GridConstants.opaque(self.grid, self.types)), intersector,
                                    skip_empty)
 
+    def device_rays(self, origins, directions):
+        """(R, 3) numpy origins and directions as evaluated device Vec3s of this query's precision,
+        ready for repeated ``traverser`` calls (a benchmark times the query alone)."""
+        import drjit as dr
+        O, D = self._upload(*_as_rays(origins, directions))
+        dr.eval(O, D)
+        return O, D
+
+    def _upload(self, o, d):
+        t = self.types
+        npf = np.float64 if self.precision == "fp64" else np.float32
+        with np.errstate(all="ignore"):  # coordinates beyond the precision's range become inf
+            return tuple(t.Vec3(*[t.Float(np.ascontiguousarray(x[:, a], npf)) for a in range(3)]) for x in (o, d))
+
     def run(self, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16) -> Hits:
         import drjit as dr
         if mode not in MODES:
@@ -136,11 +150,7 @@ class HitQuery:
             return Hits(np.zeros(0, bool), np.zeros(shape, np.float32), np.zeros(shape, np.int32),
                         np.zeros(shape, np.float32), np.zeros(shape, np.float32),
                         np.zeros(0, np.int32) if mode == "all" else None)
-        t = self.types
-        npf = np.float64 if self.precision == "fp64" else np.float32
-        with np.errstate(all="ignore"):
-            O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, a], npf)) for a in range(3)])
-            D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, a], npf)) for a in range(3)])
+        O, D = self._upload(o, d)
         ok = not (np.isnan(tmin) or np.isnan(tmax))
         if mode == "first":
             hit, th, tri, u, v = self.traverser.closest(O, D, tmin, tmax, ok)

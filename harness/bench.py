@@ -20,8 +20,6 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_SCENES = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V", "Dist_I", "Dist_II", "Dist_III",
                 "Alexandra", "Bunny", "Dragon", "Buddha")
@@ -72,10 +70,7 @@ def hit_rates(scene, backend: str, frames: int, warmup: int) -> dict:
     o, d = scene.camera.primary_rays()
     # HitQuery's own storage (gathers): textures are the slower storage on both machines.
     q = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend)
-    t = q.types
-    O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, a])) for a in range(3)])
-    D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, a])) for a in range(3)])
-    dr.eval(O, D)
+    O, D = q.device_rays(o, d)
 
     def gr():
         res = q.traverser.closest(O, D)

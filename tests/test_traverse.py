@@ -12,9 +12,7 @@ def test_counting_work_leaves_hits_unchanged():
     rng = np.random.default_rng(3)
     o = rng.uniform(-3, 3, (2000, 3)).astype(np.float32)
     d = (-o + rng.normal(0, 0.3, o.shape)).astype(np.float32)
-    t = q.types
-    O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
-    D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
+    O, D = q.device_rays(o, d)
     plain = q.traverser.closest(O, D)
     counted = q.traverser.closest(O, D, count=True)
     for a, b in zip(plain, counted[:5]):
@@ -80,9 +78,7 @@ def test_skipping_steps_fewer_cells():
     counts = {}
     for skip in (False, True):
         q = gridrt.HitQuery((v, f), "moller", grid=32, backend="llvm", skip_empty=skip)
-        t = q.types
-        O = t.Vec3(*[t.Float(np.ascontiguousarray(o[:, i])) for i in range(3)])
-        D = t.Vec3(*[t.Float(np.ascontiguousarray(d[:, i])) for i in range(3)])
+        O, D = q.device_rays(o, d)
         *_, tested, stepped, _ = q.traverser.closest(O, D, count=True)
         counts[skip] = (tested.numpy(), stepped.numpy())
     assert np.array_equal(counts[False][0], counts[True][0])     # the same triangles tested
