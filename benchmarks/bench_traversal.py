@@ -1,17 +1,19 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned] [--scene Bunny Dragon ...] [--variant gpu-ii]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles] [--scene Bunny ...] [--variant gpu-ii]
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
 two triangle tests per loop iteration against one (``traverse.TESTS_PER_ITERATION``); ``aligned``,
 storage arrays on 64-byte boundaries (``layout._aligned``) against arrays 4 bytes off them, which
-the LLVM backend reads with one gather per record component instead of packet loads.
+the LLVM backend reads with one gather per record component instead of packet loads; ``tiles``,
+primary rays in strips of ``render.TILE_ROWS`` rows against plain row order (frames only: a
+``HitQuery`` traces rays in the order it is given them).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
 Prints medians, the on/off ratios, and whether the two images and the two sets of hits are
-identical (they must be: both knobs change how the cells are walked, never the answer).
+identical (they must be: no knob changes the answer).
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import os
 import statistics
 import sys
 import time
+from unittest import mock
 
 import numpy as np
 
@@ -28,28 +31,26 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 
-@contextlib.contextmanager
+KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
+         "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows"}
+
+
 def knob(name: str, on: bool, backend: str):
-    """Keyword arguments for Renderer/HitQuery with the knob set; module settings held meanwhile."""
-    from gridrt import layout, traverse
+    """(context manager, Renderer/HitQuery keyword arguments) with the knob set.
+
+    Module settings are read when a renderer or query is built or first traced, so build and
+    render once inside the context."""
+    from gridrt import layout, render, traverse
     if name == "skip":
-        yield {"skip_empty": on}
-        return
+        return contextlib.nullcontext(), {"skip_empty": on}
+    if name == "tests":
+        return mock.patch.dict(traverse.TESTS_PER_ITERATION, {backend: 2 if on else 1}), {}
+    if on:  # the other knobs are on in the tracer as it stands
+        return contextlib.nullcontext(), {}
     if name == "aligned":
         aligned = layout._aligned
-        if not on:
-            layout._aligned = lambda a, dtype, align=64: _misaligned(aligned(a, dtype, align))
-        try:
-            yield {}
-        finally:
-            layout._aligned = aligned
-        return
-    saved = traverse.TESTS_PER_ITERATION[backend]
-    traverse.TESTS_PER_ITERATION[backend] = 2 if on else 1   # read when a loop is traced
-    try:
-        yield {}
-    finally:
-        traverse.TESTS_PER_ITERATION[backend] = saved
+        return mock.patch.object(layout, "_aligned", lambda a, dtype, align=64: _misaligned(aligned(a, dtype, align))), {}
+    return mock.patch.object(render, "TILE_ROWS", 1), {}
 
 
 def _misaligned(a: np.ndarray) -> np.ndarray:
@@ -66,7 +67,8 @@ def frames(scene, variant, backend, protocol, name):
     from harness.measure import time_interleaved
     rs = {}
     for on in (False, True):
-        with knob(name, on, backend) as kw:
+        setting, kw = knob(name, on, backend)
+        with setting:
             rs[on] = Renderer(scene, variant, backend=backend, **kw)
             rs[on].render()  # traced (and frozen) with the knob set
     images = {}
@@ -88,7 +90,8 @@ def hit_rates(scene, backend, repeats, name):
     o, d = scene.camera.primary_rays()
     qs = {}
     for on in (False, True):
-        with knob(name, on, backend) as kw:
+        setting, kw = knob(name, on, backend)
+        with setting:
             qs[on] = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend, **kw)
     O, D = qs[True].device_rays(o, d)
     secs, hits = {False: [], True: []}, {}
@@ -112,7 +115,7 @@ def main(argv=None) -> int:
     from harness.measure import Protocol
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--knob", choices=("skip", "tests", "aligned"), default="skip")
+    ap.add_argument("--knob", choices=tuple(KNOBS), default="skip")
     ap.add_argument("--scene", nargs="+", default=["Pri_V", "Dist_III", "Alexandra", "Bunny", "Dragon", "Buddha"])
     ap.add_argument("--variant", default="gpu-ii")
     ap.add_argument("--backend", choices=("llvm", "cuda"))
@@ -122,9 +125,7 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=2)
     a = ap.parse_args(argv)
     backend = gridrt.backend.resolve(gridrt.variants.get(a.variant).backend or a.backend)
-    what = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
-            "aligned": "aligned storage against misaligned"}[a.knob]
-    print(f"{what}, {a.variant}, on {gridrt.backend.device_name(backend)}; "
+    print(f"{KNOBS[a.knob]}, {a.variant}, on {gridrt.backend.device_name(backend)}; "
           f"medians of {a.frames} after {a.warmup} warm-up, taken in turn")
     print(f"{'scene':<10} {'size':>9} {'grid':>12} {'off fps':>8} {'on fps':>8} {'x':>5} {'same image':>10} "
           f"{'off Mray/s':>10} {'on Mray/s':>10} {'x':>5} {'same hits':>9}")
@@ -132,11 +133,14 @@ def main(argv=None) -> int:
         scene = scaled_scene(name, a.scale, a.grid)
         w, h = scene.camera.width, scene.camera.height
         r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames), a.knob)
-        rate, same_hits = hit_rates(scene, backend, a.frames, a.knob)
+        rays = "-"
+        if a.knob != "tiles":
+            rate, same_hits = hit_rates(scene, backend, a.frames, a.knob)
+            rays = (f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} "
+                    f"{str(same_hits):>9}")
         print(f"{name:<10} {f'{w}x{h}':>9} {'x'.join(map(str, r.grid.stats.resolution)):>12} "
               f"{1 / wall[False]:>8.1f} {1 / wall[True]:>8.1f} {wall[False] / wall[True]:>5.2f} {str(same_img):>10} "
-              f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} {str(same_hits):>9}",
-              flush=True)
+              f"{rays}", flush=True)
     return 0
 
 

@@ -69,6 +69,7 @@ class Renderer:
         self.skip_empty = skip_empty
         # Fixed now: frames that are traced anew (CUDA textures) must keep what the first one had.
         self._per_iteration = TESTS_PER_ITERATION[self.backend]
+        self._tile_rows = TILE_ROWS
         opaque = None
         if not self.variant.literals:
             V, F = self.types.Vec3, self.types.Float
@@ -127,26 +128,26 @@ class Renderer:
         return out
 
     def _strips(self) -> tuple[int, int, int]:
-        """(width, rows in whole strips of TILE_ROWS, rows of the last, thinner strip or 1)."""
-        w, h = self.scene.camera.width, self.scene.camera.height
-        full = h // TILE_ROWS * TILE_ROWS
-        return w, full, max(h - full, 1)
+        """(width, strip height, rows in whole strips, rows of the last, thinner strip or 1)."""
+        w, h, rows = self.scene.camera.width, self.scene.camera.height, self._tile_rows
+        full = h // rows * rows
+        return w, rows, full, max(h - full, 1)
 
     def _pixel_of_lane(self, lane):
         """(row, col) of the pixel that ``lane`` traces (UInt32 each; see ``TILE_ROWS``)."""
-        w, full, last = self._strips()
+        w, rows, full, last = self._strips()
         inner = lane < full * w
         rest = lane - full * w
-        col = dr.select(inner, lane % (TILE_ROWS * w) // TILE_ROWS, rest // last)
-        row = dr.select(inner, lane // (TILE_ROWS * w) * TILE_ROWS + lane % TILE_ROWS, full + rest % last)
+        col = dr.select(inner, lane % (rows * w) // rows, rest // last)
+        row = dr.select(inner, lane // (rows * w) * rows + lane % rows, full + rest % last)
         return row, col
 
     def _in_pixel_order(self, values):
         """Per-lane values (one per pixel, lane order) gathered into row-major pixel order."""
-        w, full, last = self._strips()
+        w, rows, full, last = self._strips()
         pix = dr.arange(self.types.m.UInt32, w * self.scene.camera.height)
         row, col = pix // w, pix % w
-        lane = dr.select(row < full, row // TILE_ROWS * (TILE_ROWS * w) + col * TILE_ROWS + row % TILE_ROWS,
+        lane = dr.select(row < full, row // rows * (rows * w) + col * rows + row % rows,
                          full * w + col * last + (row - full))
         # Evaluate every channel in one kernel first: a gather evaluates its source alone, and the
         # frame would be traced once per channel.
