@@ -120,9 +120,9 @@ class GatherStorage:
     def __init__(self, scene: Scene, grid: Grid, types: Types):
         self.t = t = types
         m = t.m
-        check_storable(scene, _np_dtype(t.StoreFloat))
-        rec = _records(scene, grid, _np_dtype(t.StoreFloat))
         store = _np_dtype(t.StoreFloat)
+        check_storable(scene, store)
+        rec = _records(scene, grid, store)
         self.dev = {}
         self.dev['tri'] = t.StoreFloat(_aligned(rec["triangles"], store))
         self.dev['nrm'] = t.StoreFloat(_aligned(rec["normals"], store)) if "normals" in rec else None
@@ -166,11 +166,11 @@ class TextureStorage:
     def __init__(self, scene: Scene, grid: Grid, types: Types, use_accel: bool = True):
         self.t = t = types
         self.use_accel = use_accel
-        check_storable(scene, _np_dtype(t.StoreFloat))
-        rec = _records(scene, grid, _np_dtype(t.StoreFloat))
+        store = _np_dtype(t.StoreFloat)
+        check_storable(scene, store)
+        rec = _records(scene, grid, store)
         self.dev = {}
         self.bytes = 0
-        store = _np_dtype(t.StoreFloat)
         self.dev['tri'] = self._texture(rec["triangles"], store, t.Texture2)
         self.dev['nrm'] = self._texture(rec["normals"], store, t.Texture2) if "normals" in rec else None
         c = rec["cells"]
