@@ -53,7 +53,7 @@ import numpy as np
 from harness.files import replacing
 
 from .measure import (REPO, Job, Protocol, RunStore, build_figures, frames_config, grid_label, gridrt_renderer,
-                      load_scene, mitsuba_image, platform_name, platform_slug, run_jobs, scaled_size,
+                      load_scene, mitsuba_image, platform_name, platform_slug, report_failures, run_jobs, scaled_size,
                       scene_settings, time_interleaved)
 
 DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
@@ -525,7 +525,7 @@ def main(argv=None) -> int:
         f.write("\n".join(lines) + "\n")
     print(f"ablate: {sum(len(r) for r in results.values())} configurations in {time.perf_counter() - t0:.0f} s; "
           f"summary {os.path.relpath(path, args.results)}", flush=True)
-    return 0
+    return report_failures("ablate", store)
 
 
 if __name__ == "__main__":

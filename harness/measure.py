@@ -30,12 +30,14 @@ import datetime
 import functools
 import gc
 import json
+import math
 import os
 import platform as _platform
 import re
 import shutil
 import statistics
 import subprocess
+import sys
 import time
 import tomllib
 from dataclasses import dataclass
@@ -275,51 +277,142 @@ def _json_default(x):
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
-class RunStore:
-    """Records of one platform under ``root/<slug>/``; ``slug`` defaults to this machine's."""
+class BadRecord(ValueError):
+    """A record file that cannot be a measurement: unreadable, not JSON, of the wrong shape, for
+    another configuration than its name says, or with NaN figures."""
 
-    def __init__(self, root: str = RUNS, slug: str | None = None):
+
+REQUIRED_FIGURES = {"frames": ("fps", "wall_s"), "quality": ("fps", "wall_s", "ssim"), "ablate": ("fps", "wall_s"),
+                    "compare": ("contenders",), "hits": ("hit_agree", "tri_agree")}
+"""Figures the tables read from every record of a kind (kinds not named here need none)."""
+
+_RECORD_FIELDS = {"key": str, "config": dict, "figures": dict, "platform": dict, "date": str}
+
+
+def _has_nan(x) -> bool:
+    if isinstance(x, float):
+        return math.isnan(x)
+    if isinstance(x, dict):
+        return any(_has_nan(v) for v in x.values())
+    if isinstance(x, (list, tuple)):
+        return any(_has_nan(v) for v in x)
+    return False
+
+
+def check_record(record, key: str) -> None:
+    """Raise BadRecord saying what is wrong unless ``record`` is a whole record of configuration
+    ``key`` (its file name without .json): the fields ``RunStore.save`` writes, a config whose
+    key is ``key``, the figures its kind needs (``REQUIRED_FIGURES``), and no NaN anywhere (an
+    infinite PSNR of identical images is a figure; NaN is a measurement gone wrong)."""
+    if not isinstance(record, dict):
+        raise BadRecord(f"a JSON {type(record).__name__}, not a record (an object)")
+    for name, kind in _RECORD_FIELDS.items():
+        if not isinstance(record.get(name), kind):
+            raise BadRecord(f"field {name!r} is missing or not a JSON {kind.__name__}")
+    try:
+        actual = config_key(record["config"])
+    except (TypeError, ValueError) as e:
+        raise BadRecord(f"its config has no key: {e}") from None
+    if actual != key or record["key"] != key:
+        raise BadRecord(f"its config is {actual!r}, not the configuration its name says")
+    figures = record["figures"]
+    for name in REQUIRED_FIGURES.get(record["config"].get("kind"), ()):
+        if name not in figures:
+            raise BadRecord(f"figure {name!r} is missing")
+    if _has_nan(record):
+        raise BadRecord("it holds NaN figures")
+
+
+def _warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+class RunStore:
+    """Records of one platform under ``root/<slug>/``; ``slug`` defaults to this machine's.
+
+    A bad record (``check_record``) counts as not measured: it is named through ``warn``, moved
+    aside to ``<name>.json.bad`` (or ``<name>.json.<n>.bad``; never deleted), and the next sweep
+    measures the configuration again. ``failures`` collects the configurations ``run_jobs`` could
+    not measure with this store: key -> why.
+    """
+
+    def __init__(self, root: str = RUNS, slug: str | None = None, warn: Callable[[str], None] = _warn):
         self.root = root
         self.slug = slug or platform_slug()
         self.folder = os.path.join(root, self.slug)
+        self.warn = warn
+        self.failures: dict[str, str] = {}
 
     def path(self, config: dict) -> str:
         return os.path.join(self.folder, config_key(config) + ".json")
 
     def has(self, config: dict) -> bool:
-        return os.path.isfile(self.path(config))
+        """Whether a good record of the configuration is on disk (a bad one is moved aside)."""
+        return self.load(config) is not None
+
+    def _read(self, path: str) -> dict | None:
+        """The good record at ``path``, or None (no file, or a bad one, now set aside)."""
+        try:
+            with open(path, "rb") as f:
+                data = f.read()
+        except FileNotFoundError:
+            return None
+        except OSError as e:
+            self.warn(f"cannot read record {path}: {e.strerror}; counted as not measured")
+            return None
+        try:
+            record = json.loads(data)
+            check_record(record, os.path.basename(path)[:-len(".json")])
+        except (ValueError, RecursionError) as e:  # JSONDecodeError, UnicodeDecodeError, BadRecord
+            why = "empty" if not data.strip() else str(e) if isinstance(e, BadRecord) else f"not JSON ({e})"
+            self._set_aside(path, why)
+            return None
+        return record
+
+    def _set_aside(self, path: str, why: str) -> None:
+        n, bad = 0, path + ".bad"
+        while os.path.exists(bad):
+            n += 1
+            bad = f"{path}.{n}.bad"
+        try:
+            os.rename(path, bad)
+        except OSError as e:
+            self.warn(f"bad record {path} ({why}); cannot move it aside: {e.strerror}; it will be re-measured")
+            return
+        self.warn(f"bad record {path} ({why}): moved to {os.path.basename(bad)}; it will be re-measured")
 
     def load(self, config: dict) -> dict | None:
         """The record of a configuration, or None when it was not measured on this platform."""
-        try:
-            with open(self.path(config)) as f:
-                return json.load(f)
-        except (OSError, json.JSONDecodeError):
-            return None
+        return self._read(self.path(config))
 
     def figures(self, config: dict) -> dict | None:
         rec = self.load(config)
         return None if rec is None else rec["figures"]
 
     def save(self, config: dict, figures: dict, protocol: Protocol | None, seconds: float) -> dict:
-        record = {"key": config_key(config), "config": config,
+        """Write the record of a configuration (whole, or not at all); BadRecord (nothing written)
+        when it would not be a good record, e.g. NaN figures."""
+        key = config_key(config)
+        record = {"key": key, "config": config,
                   "protocol": protocol.as_dict() if protocol else None, "figures": figures,
                   "platform": platform_info(), "platform_slug": self.slug,
                   "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                   "seconds": seconds}
+        check_record(json.loads(json.dumps(record, default=_json_default)), key)
         write_json_atomic(self.path(config), record)
         return record
 
     def records(self, kind: str | None = None) -> list[dict]:
-        """Every record of this platform (of one kind)."""
-        out = []
+        """Every good record of this platform (of one kind); bad ones are set aside."""
         if not os.path.isdir(self.folder):
-            return out
+            return []
+        out = []
         for entry in sorted(os.listdir(self.folder)):
-            if entry.endswith(".json") and not entry.startswith("."):
-                if kind is None or entry.startswith(kind + "__"):
-                    with open(os.path.join(self.folder, entry)) as f:
-                        out.append(json.load(f))
+            if entry.endswith(".json") and not entry.startswith(".") \
+                    and (kind is None or entry.startswith(kind + "__")):
+                record = self._read(os.path.join(self.folder, entry))
+                if record is not None:
+                    out.append(record)
         return out
 
 
@@ -343,7 +436,9 @@ def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = 
     """Measure the jobs not yet in the store (all with ``force``); return every job's record, in order.
 
     A tqdm bar runs over the jobs to measure, with its estimate of the time left. A job that fails
-    is reported through ``log`` and left unrecorded (so a later run retries it); its record is None.
+    (its measurement raises, or its figures would not make a good record) is reported through
+    ``log``, added to ``store.failures`` and left unrecorded (so a later run retries it); its
+    record is None.
     deadline: a ``time.monotonic()`` after which no new job starts (the rest stay unmeasured).
     """
     from tqdm import tqdm
@@ -361,14 +456,25 @@ def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = 
         t0 = time.perf_counter()
         try:
             figures = job.measure(job.config, job.protocol)
+            done[id(job)] = store.save(job.config, figures, job.protocol, time.perf_counter() - t0)
         except Exception as e:  # a sweep goes on past one bad configuration
+            store.failures[config_key(job.config)] = f"{type(e).__name__}: {e}"
             if log:
                 log(f"{config_key(job.config)}: {type(e).__name__}: {e}")
-            continue
         finally:
             gc.collect()
-        done[id(job)] = store.save(job.config, figures, job.protocol, time.perf_counter() - t0)
     return [done.get(id(j)) or store.load(j.config) for j in jobs]
+
+
+def report_failures(command: str, store: RunStore) -> int:
+    """A sweep's exit status: 0, or 1 after listing on stderr every configuration that failed."""
+    if not store.failures:
+        return 0
+    print(f"{command}: {len(store.failures)} configurations failed (not recorded; the next run retries them):",
+          file=sys.stderr)
+    for key, why in store.failures.items():
+        print(f"  {key}: {why}", file=sys.stderr)
+    return 1
 
 
 # ---------------------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ from . import paper
 from .files import replacing
 from .measure import (MITSUBA, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
                       measure_compare, measure_frames, measure_hits, measure_quality, platform_name, platform_slug,
-                      platforms, run_jobs, scaled_size, scene_settings)
+                      platforms, report_failures, run_jobs, scaled_size, scene_settings)
 
 PRI = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V")
 BIG = ("Dragon", "Buddha", "Alexandra")
@@ -705,7 +705,7 @@ def main(argv=None) -> int:
     t2 = time.perf_counter()
     print(f"tables: measured {ran} configurations in {t1 - t0:.0f} s, wrote {len(written)} files in "
           f"{t2 - t1:.0f} s under {args.results}", flush=True)
-    return 0
+    return report_failures("tables", store)
 
 
 if __name__ == "__main__":

@@ -131,9 +131,12 @@ def test_force_measures_again(results, backend, tmp_path, monkeypatch):
     store = measure.RunStore(os.path.join(tmp_path / "copy", "runs"))
     calls = []
 
+    figures = {"fps": 1.0, "wall_s": {"median": 1.0}, "ssim": 1.0, "contenders": {}, "hit_agree": 1.0,
+               "tri_agree": 1.0}  # what each kind's records need (measure.REQUIRED_FIGURES)
+
     def fake(config, protocol):
         calls.append(config["kind"])
-        return {"fps": 1.0}
+        return figures
 
     for name in ("measure_frames", "measure_quality", "measure_compare", "measure_hits"):
         monkeypatch.setattr(tables, name, fake)
@@ -141,7 +144,7 @@ def test_force_measures_again(results, backend, tmp_path, monkeypatch):
     assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) == 0 and not calls
     assert tables.measure_all(tables.PROFILES["tiny"], backend, store, force=True, progress=False) == n
     assert len(calls) == n
-    assert json.load(open(os.path.join(store.folder, os.listdir(store.folder)[0])))["figures"] == {"fps": 1.0}
+    assert json.load(open(os.path.join(store.folder, os.listdir(store.folder)[0])))["figures"] == figures
 
 
 def test_cli_passes_force_and_scenes(monkeypatch, tmp_path):
@@ -180,3 +183,29 @@ def test_profile_default_covers_the_papers_sweeps():
     assert p.sweeps["Dragon"] == (20, 46, 92, 138, 180, 230) and p.sweeps["Alexandra"] == (1, 3, 6, 10, 15, 30)
     assert set(p.xii) == {"Dist_I", "Dist_II", "Dist_III", "Bunny"}
     assert not math.isnan(p.scale) and p.scale > 1
+
+
+def test_a_bad_record_is_set_aside_and_measured_again(results, backend, tmp_path, capsys):
+    shutil.copytree(results, tmp_path / "copy")
+    store = measure.RunStore(os.path.join(tmp_path / "copy", "runs"))
+    victim = os.path.join(store.folder, sorted(n for n in os.listdir(store.folder) if n.startswith("frames__"))[0])
+    text = open(victim).read()
+    open(victim, "w").write(text[:len(text) // 2])  # truncated, as by a full disk
+    assert tables.main(["--profile", "tiny", "--results", str(tmp_path / "copy"), "--tables-only",
+                        "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert victim in err and "Traceback" not in err
+    assert open(victim + ".bad").read() == text[:len(text) // 2] and not os.path.exists(victim)
+    # at least the victim (the best grid it was may change, and with it Table VIII's configurations)
+    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) >= 1
+    assert json.load(open(victim))["key"] == os.path.basename(victim)[:-5]
+
+
+def test_a_failed_configuration_fails_the_run(monkeypatch, tmp_path, capsys):
+    def measure_all(p, backend, store, force, progress, log, deadline):
+        store.failures["frames__Pri_I__x"] = "RuntimeError: out of luck"
+        return 0
+    monkeypatch.setattr(tables, "measure_all", measure_all)
+    monkeypatch.setattr(tables, "write_all", lambda p, results: [])
+    assert tables.main(["--profile", "tiny", "--results", str(tmp_path), "--no-progress"]) == 1
+    assert "frames__Pri_I__x: RuntimeError: out of luck" in capsys.readouterr().err
