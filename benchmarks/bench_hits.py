@@ -32,11 +32,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gridrt  # noqa: E402  (before mitsuba: sets DRJIT_LIBLLVM_PATH)
 from gridrt import HitQuery  # noqa: E402
 from gridrt.grid import build_grid  # noqa: E402
+from gridrt.intersectors import NAMES as INTERSECTORS  # noqa: E402
 from gridrt.sceneio import load_scene  # noqa: E402
 from harness import embree_ref  # noqa: E402
 from harness.hits import find_scene, hit_agreement  # noqa: E402
 
-INTERSECTORS = ("moller", "classic", "watertight")
 
 
 def _median_seconds(fn, repeat=3) -> float:
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", nargs="+", default=["Bunny", "Dragon"], help="scene names in scenes/ or .toml paths")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--intersector", default="moller", help="moller, classic, watertight, a comma list, or all")
+    ap.add_argument("--intersector", default="moller", help=f"{', '.join(INTERSECTORS)}, a comma list, or all")
     ap.add_argument("--backend", choices=("llvm", "cuda"), help="gridrt's backend (default: cuda when present)")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--grid", nargs="+", default=["scene"], type=lambda g: g if g in ("scene", "auto") else int(g),

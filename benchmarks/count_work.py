@@ -16,12 +16,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def main(argv=None) -> int:
     import gridrt
+    from gridrt.intersectors import NAMES as INTERSECTORS
     from gridrt.sceneio import load_scene
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", default="Bunny")
     ap.add_argument("--grid", nargs="+", default=["40", "80", "auto"])
-    ap.add_argument("--intersector", default="moller")
+    ap.add_argument("--intersector", default="moller", choices=INTERSECTORS)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--lanes", type=int, default=8)

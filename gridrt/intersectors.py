@@ -1,9 +1,11 @@
-"""Ray/triangle routines on Dr.Jit arrays, selectable by name.
+"""Ray/triangle routines on Dr.Jit arrays, registered by name in ``INTERSECTORS``.
 
-Each routine takes a prepared ray (``prepare(name, o, d)``; the watertight test precomputes a shear
-per ray) and a triangle's vertices, and returns ``(hit, t, u, v)``: hit mask, distance in units of
-the direction, and barycentrics with ``p = (1-u-v) v0 + u v1 + v v2``. Triangles are two-sided;
-edges and vertices count as inside; a hit needs ``tmin <= t <= tmax``.
+Each entry is an ``Intersector(prepare, test)``: ``prepare(o, d)`` gives the per-ray state (the
+ray itself, or the watertight test's shear), and ``test(ray, v0, v1, v2, tmin, tmax)`` returns
+``(hit, t, u, v)``: hit mask, distance in units of the direction, and barycentrics with
+``p = (1-u-v) v0 + u v1 + v v2``. Triangles are two-sided; edges and vertices count as inside; a
+hit needs ``tmin <= t <= tmax``. ``get(name)`` is the one way to look a routine up: an unknown name
+is an error, never a fall-back.
 
 * ``classic``: ray/plane, then the inside-outside test on each edge: the test of the paper's
   RT(GPU) and RT(GPU-ml).
@@ -14,15 +16,9 @@ edges and vertices count as inside; a hit needs ``tmin <= t <= tmax``.
 """
 from __future__ import annotations
 
+from typing import Callable, NamedTuple
+
 import drjit as dr
-
-NAMES = ("classic", "moller", "watertight")
-
-
-def check_name(name: str) -> str:
-    if name not in NAMES:
-        raise ValueError(f"unknown intersector {name!r}; choose one of {', '.join(NAMES)}")
-    return name
 
 
 class WatertightRay:
@@ -47,20 +43,13 @@ def _pick(v, k):
     return dr.select(k == 0, v.x, dr.select(k == 1, v.y, v.z))
 
 
-def prepare(name: str, o, d):
-    """Per-ray state of the routine: the ray itself, or the watertight shear."""
-    return WatertightRay(o, d) if name == "watertight" else (o, d)
+class PlainRay(NamedTuple):
+    o: object
+    d: object
 
 
-def intersect(name: str, ray, v0, v1, v2, tmin, tmax):
-    if name == "moller":
-        return moller(*ray, v0, v1, v2, tmin, tmax)
-    if name == "classic":
-        return classic(*ray, v0, v1, v2, tmin, tmax)
-    return watertight(ray, v0, v1, v2, tmin, tmax)
-
-
-def moller(o, d, v0, v1, v2, tmin, tmax):
+def moller(ray: PlainRay, v0, v1, v2, tmin, tmax):
+    o, d = ray
     e1, e2 = v1 - v0, v2 - v0
     p = dr.cross(d, e2)
     det = dr.dot(e1, p)
@@ -74,7 +63,8 @@ def moller(o, d, v0, v1, v2, tmin, tmax):
     return hit, t, u, v
 
 
-def classic(o, d, v0, v1, v2, tmin, tmax):
+def classic(ray: PlainRay, v0, v1, v2, tmin, tmax):
+    o, d = ray
     e1, e2 = v1 - v0, v2 - v0
     n = dr.cross(e1, e2)
     denom = dr.dot(n, d)
@@ -113,3 +103,27 @@ def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
     t = tt * inv
     hit = ~outside & (det != 0) & (t >= tmin) & (t <= tmax)
     return hit, t, vv * inv, ww * inv
+
+
+class Intersector(NamedTuple):
+    prepare: Callable   # (o, d) -> per-ray state
+    test: Callable      # (state, v0, v1, v2, tmin, tmax) -> (hit, t, u, v)
+
+
+INTERSECTORS = {
+    "classic": Intersector(PlainRay, classic),
+    "moller": Intersector(PlainRay, moller),
+    "watertight": Intersector(WatertightRay, watertight),
+}
+NAMES = tuple(INTERSECTORS)
+DEFAULT = "watertight"
+"""What ``gridrt.intersect`` and ``HitQuery`` use unless told: rays through shared edges and
+vertices never fall through (the renderer's variants keep the paper's routines)."""
+
+
+def get(name) -> Intersector:
+    """The registered routine of ``name``; ValueError naming the choices for anything else."""
+    try:
+        return INTERSECTORS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown intersector {name!r}; choose one of {', '.join(NAMES)}") from None

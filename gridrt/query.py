@@ -97,7 +97,7 @@ def _geometry(scene_or_vf):
 class HitQuery:
     """A grid and device data built once for repeated ``run`` calls on the same geometry."""
 
-    def __init__(self, scene_or_vf, intersector="moller", grid="auto", backend=None, precision="fp32",
+    def __init__(self, scene_or_vf, intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32",
                  storage="gather", skip_empty=None):
         from .grid import build_grid
         from .layout import STORAGES, Types
@@ -105,7 +105,7 @@ class HitQuery:
         from .traverse import GridConstants, Traverser
 
         v, f, scene = _geometry(scene_or_vf)
-        isect.check_name(intersector)
+        isect.get(intersector)
         if not isinstance(storage, str) or storage not in STORAGES:
             raise ValueError(f"unknown storage {storage!r}; choose one of {', '.join(STORAGES)}")
         self.backend = _backend.resolve(backend)
@@ -199,7 +199,7 @@ class HitQuery:
 
 
 def intersect(scene_or_vf, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16,
-              intersector="moller", grid="auto", backend=None, precision="fp32") -> Hits:
+              intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32") -> Hits:
     """Trace rays against a scene (or a (vertices (V,3), faces (F,3)) pair) through a uniform grid.
 
     origins, directions: (R, 3); directions need not be unit (t is in units of the direction).

@@ -72,7 +72,7 @@ class Traverser:
     """Hit queries over one device grid.
 
     storage: a ``gridrt.layout`` storage; gc: GridConstants; intersector: a name of
-    ``gridrt.intersect.NAMES``; skip_empty: jump over blocks of empty cells (``Grid.empty_reach``)
+    ``gridrt.intersectors.NAMES``; skip_empty: jump over blocks of empty cells (``Grid.empty_reach``)
     instead of stepping through them one by one (the paper's plain 3D-DDA); None: the backend's
     default, ``SKIP_EMPTY_BY_BACKEND``; per_iteration: triangle tests per loop iteration (None: the
     backend's ``TESTS_PER_ITERATION``).
@@ -80,7 +80,8 @@ class Traverser:
 
     def __init__(self, storage, gc: GridConstants, intersector: str, skip_empty: bool | None = None,
                  per_iteration: int | None = None):
-        self.s, self.gc, self.name = storage, gc, isect.check_name(intersector)
+        self.s, self.gc, self.name = storage, gc, intersector
+        self.isect = isect.get(intersector)
         self.t = storage.t
         backend = dr.backend_v(self.t.Float).name.lower()
         if skip_empty is None:
@@ -208,7 +209,7 @@ class Traverser:
         """
         t, m = self.t, self.t.m
         F = t.Float
-        ray = isect.prepare(self.name, o, d)
+        ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         # Hits are accepted over the caller's [tmin, tmax], not the grid-clipped [t0, t1]: a
         # triangle in a face of the grid box lies within rounding of t0 or t1.
@@ -228,7 +229,7 @@ class Traverser:
                 if k < end:
                     tri = self.s.ref(k)
                     v0, v1, v2 = self.s.triangle(tri)
-                    hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, dr.minimum(hi_t, best_t))
+                    hit, th, u, v = self.isect.test(ray, v0, v1, v2, lo_t, dr.minimum(hi_t, best_t))
                     hit &= th < best_t
                     best_t = dr.select(hit, th, best_t)
                     best_tri = dr.select(hit, tri, best_tri)
@@ -251,7 +252,7 @@ class Traverser:
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
         """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool. One loop, as ``closest``."""
         m, F = self.t.m, self.t.Float
-        ray = isect.prepare(self.name, o, d)
+        ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         lo_t, hi_t = F(tmin), F(tmax)
         blocked = m.Bool(False)
@@ -261,7 +262,7 @@ class Traverser:
                 if search & (k < end):
                     tri = self.s.ref(k)
                     v0, v1, v2 = self.s.triangle(tri)
-                    hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+                    hit, th, u, v = self.isect.test(ray, v0, v1, v2, lo_t, hi_t)
                     blocked |= hit
                     search &= ~hit
                     k += 1
@@ -294,7 +295,7 @@ class Traverser:
         and ``cell`` holds the crossing (``_owns``; tested only for hits, it is double precision)."""
         tri = self.s.ref(k, active)
         v0, v1, v2 = self.s.triangle(tri, active)
-        hit, th, u, v = isect.intersect(self.name, ray, v0, v1, v2, lo_t, hi_t)
+        hit, th, u, v = self.isect.test(ray, v0, v1, v2, lo_t, hi_t)
         own = active & hit
         if own:
             own &= self._owns(cell, v0, v1, v2, u, v)
@@ -305,7 +306,7 @@ class Traverser:
         """Product of (1 - opacity) over every triangle crossed in [tmin, tmax]: Float."""
         t, m = self.t, self.t.m
         F = t.Float
-        ray = isect.prepare(self.name, o, d)
+        ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         lo_t, hi_t = F(tmin), F(tmax)
         trans = F(1.0)
@@ -337,7 +338,7 @@ class Traverser:
         """
         t, m = self.t, self.t.m
         F = t.Float
-        ray = isect.prepare(self.name, o, d)
+        ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         lo_t, hi_t = F(tmin), F(tmax)
         idx = dr.arange(m.UInt32, dr.width(search))

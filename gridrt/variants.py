@@ -21,7 +21,7 @@ class Variant:
     paper: str
     storage: str        # 'gather' | 'texture'
     literals: bool      # camera, grid and lights baked into the kernel (else opaque parameters)
-    intersector: str    # a name of gridrt.intersect.NAMES
+    intersector: str    # a name of gridrt.intersectors.NAMES
     precision: str      # 'fp16' | 'fp32' | 'fp64'
     backend: str | None = None  # forced backend (RT(CPU-ii) runs on the CPU)
 

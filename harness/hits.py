@@ -19,10 +19,11 @@ import time
 
 import numpy as np
 
+from gridrt.intersectors import NAMES as INTERSECTORS
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(REPO, "scenes")
 DEFAULT_SCENE = "bunny"
-INTERSECTORS = ("moller", "classic", "watertight")
 
 
 def _field(h, name):

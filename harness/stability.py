@@ -39,11 +39,11 @@ import numpy as np
 import gridrt
 from gridrt import Camera, Light, Material, Scene
 from gridrt.grid import GridError, build_grid
+from gridrt.intersectors import NAMES as INTERSECTORS
 
 from .bruteforce import intersect_bruteforce
 from .rays import axis_rays, nonfinite_rays, random_rays, random_soup
 
-INTERSECTORS = ("classic", "moller", "watertight")
 PRECISIONS = ("fp16", "fp32", "fp64")
 ENGINES = tuple((i, p) for p in PRECISIONS for i in INTERSECTORS)
 REFERENCE = "float64 brute force"

@@ -34,6 +34,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+from gridrt.intersectors import NAMES as INTERSECTORS
+
 from . import paper
 from .files import replacing
 from .measure import (MITSUBA, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
@@ -45,7 +47,6 @@ BIG = ("Dragon", "Buddha", "Alexandra")
 XII_SCENES = tuple(r["scene"] for r in paper.table("XII"))
 PAPER_SCENES = tuple(paper.scene_names())
 VIII_VARIANTS = ("gpu", "gpu-ml", "gpu-ii")
-INTERSECTORS = ("moller", "classic", "watertight")
 
 
 def paper_sweeps() -> dict[str, tuple[int, ...]]:

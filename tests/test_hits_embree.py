@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import gridrt
+from gridrt.intersectors import NAMES as INTERSECTORS
 from harness.hits import find_scene, hit_agreement
 from harness.rays import primary_rays, random_rays
 
 pytestmark = pytest.mark.slow
 
-INTERSECTORS = ("moller", "classic", "watertight")
 
 
 @pytest.fixture(scope="module")

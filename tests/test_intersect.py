@@ -27,12 +27,12 @@ import numpy as np
 import pytest
 
 import gridrt
+from gridrt.intersectors import NAMES as INTERSECTORS
 from harness.bruteforce import ReferenceHits, intersect_bruteforce
 from harness.rays import axis_rays, edge_rays, nonfinite_rays, random_rays, random_soup
 
 intersect = gridrt.intersect
 
-INTERSECTORS = ("moller", "classic", "watertight")
 EDGE_EPS = 1e-4      # barycentric band treated as ambiguous for float32 engines
 TIE_REL = 1e-6
 T_REL = 1e-5
@@ -366,3 +366,47 @@ def test_all_hits_keep_triangles_on_cell_walls(intersector):
         assert bad.size == 0, (f"{intersector}, grid {grid}: {bad.size} of {n} rays do not count the three walls, "
                                f"e.g. o={o[bad[0]].tolist()} d={d[bad[0]].tolist()}: count {h.count[bad[0]]}, "
                                f"t {h.t[bad[0], :4].tolist()}")
+
+
+def test_intersector_registry_has_no_fall_through():
+    """Every layer looks intersectors up in one registry; an unknown name is an error in each."""
+    from gridrt import intersectors
+    from gridrt.traverse import Traverser
+    assert set(intersectors.INTERSECTORS) == {"classic", "moller", "watertight"}
+    assert intersectors.DEFAULT == "watertight"
+    for bad in ("Moller", "embree", None, ""):
+        with pytest.raises(ValueError, match="unknown intersector"):
+            intersectors.get(bad)
+    V, F = random_soup(8, seed=1, size=0.5)
+    q = gridrt.HitQuery((V, F), backend="llvm")
+    assert q.traverser.name == "watertight"  # the default
+    with pytest.raises(ValueError, match="unknown intersector 'bogus'"):
+        Traverser(q.storage, q.traverser.gc, "bogus")
+
+
+def test_watertight_is_the_query_default():
+    """The staircase of the issue: rays exactly through the boundary edge x = 1 of an open mesh.
+    Möller-Trumbore lets some through; the default must hit every one."""
+    steps = 20
+    quads = []
+    for i in range(steps):
+        z0, z1 = i / steps, (i + 1) / steps
+        y = i / steps
+        quads.append([(0, y, z0), (1, y, z0), (1, y, z1), (0, y, z1)])          # riser
+        quads.append([(0, y, z1), (1, y, z1), (1, y + 1 / steps, z1), (0, y + 1 / steps, z1)])  # tread
+    V = np.asarray([p for q in quads for p in q], np.float32)
+    F = np.asarray([[4 * k, 4 * k + 1, 4 * k + 2] for k in range(len(quads))] +
+                   [[4 * k, 4 * k + 2, 4 * k + 3] for k in range(len(quads))], np.int32)
+    n = 127
+    y, z = np.meshgrid(np.linspace(0.0005, 0.9995, n), np.linspace(0.0005, 0.9995, n))
+    # rays in the plane x = 1, from below the stairs up through them: they meet the mesh only on
+    # its boundary edges x = 1
+    target = np.stack([np.ones(n * n), y.ravel(), z.ravel()], axis=1)
+    o = np.tile(np.float32([1.0, 1.5, -0.5]), (n * n, 1))
+    d = (target - o).astype(np.float32)
+    ref = intersect_bruteforce(V, F, o, d)
+    assert ref.hit.mean() > 0.5
+    moller = intersect((V, F), o, d, intersector="moller", backend="llvm")
+    default = intersect((V, F), o, d, backend="llvm")
+    assert np.count_nonzero(ref.hit & ~moller.hit) > 0  # the case is one Möller-Trumbore fails
+    assert np.array_equal(default.hit, ref.hit), f"{np.count_nonzero(ref.hit & ~default.hit)} rays slip through"
