@@ -6,15 +6,14 @@ triangles are packed as three float4 records so each vertex is one packet load.
 filtering (hardware texture units on CUDA, emulated on LLVM). Textures hold floats only, so
 32-bit indices travel as two exact 16-bit halves.
 
-Both expose the same fetches, in the compute precision of the variant:
-``triangle(i) -> (v0, v1, v2)``, ``normals(i) -> (n0, n1, n2)``, ``cell(c) -> (start, end)``
-(an empty cell gives ``(reach, 0)``, its ``Grid.empty_reach``),
-``ref(k) -> triangle id``, ``face_material(i) -> material id``, ``material(m) -> MaterialRecord``.
+Both implement ``Storage`` (the fetches the traversal and the shader make) and both are Dr.Jit
+PyTrees (``DRJIT_STRUCT``): a frozen function that takes a storage as an input records the arrays
+and textures it reads as inputs, and replays against them.
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
+from typing import ClassVar, Protocol
 
 import drjit as dr
 import numpy as np
@@ -113,9 +112,48 @@ def _records(scene: Scene, grid: Grid, store_dtype) -> dict[str, np.ndarray]:
     return out
 
 
+class Storage(Protocol):
+    """The fetches the traversal and the shader make, in the variant's compute precision.
+
+    ``i`` is a triangle id, ``c`` a cell index, ``k`` a position in the reference list, ``mid`` a
+    material id (UInt32 arrays); ``active`` masks the lanes that fetch. Implementations are Dr.Jit
+    PyTrees whose members hold every device array they read, so that they can be passed into
+    frozen functions; ``bytes`` is their device size.
+    """
+    kind: ClassVar[str]
+    t: Types
+    bytes: int
+
+    def triangle(self, i, active=True) -> tuple:
+        """(v0, v1, v2): Vec3 each; a zero-area triangle's corners are NaN (never hit)."""
+
+    def normals(self, i, active=True) -> tuple:
+        """(n0, n1, n2): the vertex normals of triangle i, Vec3 each (scenes with normals only)."""
+
+    def cell(self, c, active=True) -> tuple:
+        """(start, end) into the reference list; an empty cell gives (reach, 0), where reach is its
+        ``Grid.empty_reach``: start >= end says "no triangle", and reach how far a ray may jump."""
+
+    def ref(self, k, active=True):
+        """The triangle id at position k of the reference list (UInt32)."""
+
+    def face_material(self, i, active=True):
+        """The material id of triangle i (UInt32)."""
+
+    def material(self, mid, active=True) -> MaterialRecord:
+        """The material record of material mid."""
+
+
+_DEVICE_FIELDS = ("tri", "nrm", "cells", "refs", "fmat", "mat")
+"""The members of a storage that hold device data: what a frozen function records as inputs.
+Their types depend on the backend and the precision, so ``DRJIT_STRUCT`` declares them as
+``object``; Dr.Jit traverses the values."""
+
+
 class GatherStorage:
     """Scene and grid as flat device arrays read with ``dr.gather`` (RT(GPU))."""
     kind = "gather"
+    DRJIT_STRUCT = dict.fromkeys(_DEVICE_FIELDS, object)
 
     def __init__(self, scene: Scene, grid: Grid, types: Types):
         self.t = t = types
@@ -123,45 +161,60 @@ class GatherStorage:
         store = _np_dtype(t.StoreFloat)
         check_storable(scene, store)
         rec = _records(scene, grid, store)
-        self.dev = {}
-        self.dev['tri'] = t.StoreFloat(_aligned(rec["triangles"], store))
-        self.dev['nrm'] = t.StoreFloat(_aligned(rec["normals"], store)) if "normals" in rec else None
-        self.dev['cells'] = m.UInt32(_aligned(rec["cells"], np.uint32))
-        self.dev['refs'] = m.UInt32(_aligned(rec["refs"] if len(rec["refs"]) else np.zeros(1), np.uint32))
-        self.dev['fmat'] = m.UInt32(_aligned(rec["face_material"], np.uint32))
-        self.dev['mat'] = t.Float(_aligned(rec["materials"], _np_dtype(t.Float)))
-        self.bytes = sum(dr.width(a) * _itemsize(a) for a in self.dev.values() if a is not None)
+        self.tri = t.StoreFloat(_aligned(rec["triangles"], store))
+        self.nrm = t.StoreFloat(_aligned(rec["normals"], store)) if "normals" in rec else None
+        self.cells = m.UInt32(_aligned(rec["cells"], np.uint32))
+        self.refs = m.UInt32(_aligned(rec["refs"] if len(rec["refs"]) else np.zeros(1), np.uint32))
+        self.fmat = m.UInt32(_aligned(rec["face_material"], np.uint32))
+        self.mat = t.Float(_aligned(rec["materials"], _np_dtype(t.Float)))
+        arrays = [getattr(self, k) for k in _DEVICE_FIELDS]
+        self.bytes = sum(dr.width(a) * _itemsize(a) for a in arrays if a is not None)
 
     def _vec(self, buf, k, active):
         r = dr.gather(self.t.StoreVec4, buf, k, active)
         return self.t.Vec3(self.t.Float(r.x), self.t.Float(r.y), self.t.Float(r.z))
 
     def triangle(self, i, active=True):
-        return tuple(self._vec(self.dev['tri'], 3 * i + j, active) for j in range(3))
+        return tuple(self._vec(self.tri, 3 * i + j, active) for j in range(3))
 
     def normals(self, i, active=True):
-        return tuple(self._vec(self.dev['nrm'], 3 * i + j, active) for j in range(3))
+        return tuple(self._vec(self.nrm, 3 * i + j, active) for j in range(3))
 
     def cell(self, c, active=True):
-        r = dr.gather(self.t.m.Array2u, self.dev['cells'], c, active)
+        r = dr.gather(self.t.m.Array2u, self.cells, c, active)
         return r.x, r.y
 
     def ref(self, k, active=True):
-        return dr.gather(self.t.m.UInt32, self.dev['refs'], k, active)
+        return dr.gather(self.t.m.UInt32, self.refs, k, active)
 
     def face_material(self, i, active=True):
-        return dr.gather(self.t.m.UInt32, self.dev['fmat'], i, active)
+        return dr.gather(self.t.m.UInt32, self.fmat, i, active)
 
     def material(self, mid, active=True):
-        g = [dr.gather(self.t.Vec4, self.dev['mat'], MATERIAL_TEXELS * mid + j, active) for j in range(4)]
+        g = [dr.gather(self.t.Vec4, self.mat, MATERIAL_TEXELS * mid + j, active) for j in range(4)]
         V = self.t.Vec3
         return MaterialRecord(V(g[0].x, g[0].y, g[0].z), V(g[1].x, g[1].y, g[1].z),
                               V(g[2].x, g[2].y, g[2].z), g[0].w, g[1].w, g[2].w, g[3].x)
 
 
+class TexRecords:
+    """Records in a 2D texture: record k sits at texel (k % width, k // width)."""
+    DRJIT_STRUCT = {"tex": object, "width": int, "height": int}
+
+    def __init__(self, tex=None, width=0, height=0):
+        self.tex, self.width, self.height = tex, width, height
+
+
+MIGRATE_TEXTURES = False
+"""Whether CUDA textures keep their data only in the CUDA array (Dr.Jit's default, ``migrate=True``)
+or also keep the tensor they were built from. A frozen function traverses a texture's tensor, and a
+migrated texture's is released; ``tools/probe_texture_freeze.py`` checks both on the GPU."""
+
+
 class TextureStorage:
     """Scene and grid in 2D textures with nearest filtering (RT(GPU-ml))."""
     kind = "texture"
+    DRJIT_STRUCT = dict.fromkeys(_DEVICE_FIELDS, object)
 
     def __init__(self, scene: Scene, grid: Grid, types: Types, use_accel: bool = True):
         self.t = t = types
@@ -169,20 +222,19 @@ class TextureStorage:
         store = _np_dtype(t.StoreFloat)
         check_storable(scene, store)
         rec = _records(scene, grid, store)
-        self.dev = {}
         self.bytes = 0
-        self.dev['tri'] = self._texture(rec["triangles"], store, t.Texture2)
-        self.dev['nrm'] = self._texture(rec["normals"], store, t.Texture2) if "normals" in rec else None
+        self.tri = self._texture(rec["triangles"], store, t.Texture2)
+        self.nrm = self._texture(rec["normals"], store, t.Texture2) if "normals" in rec else None
         c = rec["cells"]
-        self.dev['cells'] = self._texture(np.stack([c[:, 0] & 0xFFFF, c[:, 0] >> 16, c[:, 1] & 0xFFFF, c[:, 1] >> 16],
-                                             axis=1), np.float32, t.m.Texture2f)
+        self.cells = self._texture(np.stack([c[:, 0] & 0xFFFF, c[:, 0] >> 16, c[:, 1] & 0xFFFF, c[:, 1] >> 16],
+                                            axis=1), np.float32, t.m.Texture2f)
         r = rec["refs"] if len(rec["refs"]) else np.zeros(1, np.uint32)
-        self.dev['refs'] = self._texture(np.stack([r & 0xFFFF, r >> 16], axis=1), np.float32, t.m.Texture2f)
-        self.dev['fmat'] = self._texture(rec["face_material"][:, None], np.float32, t.m.Texture2f)
-        self.dev['mat'] = self._texture(rec["materials"], _np_dtype(t.Float), _texture_of(t.Float, t.m))
+        self.refs = self._texture(np.stack([r & 0xFFFF, r >> 16], axis=1), np.float32, t.m.Texture2f)
+        self.fmat = self._texture(rec["face_material"][:, None], np.float32, t.m.Texture2f)
+        self.mat = self._texture(rec["materials"], _np_dtype(t.Float), _texture_of(t.Float, t.m))
 
-    def _texture(self, rows: np.ndarray, dtype, Texture):
-        """(N, C) rows -> (texture, width, height); row k sits at texel (k % W, k // W)."""
+    def _texture(self, rows: np.ndarray, dtype, Texture) -> TexRecords:
+        """(N, C) rows -> TexRecords, row k at texel (k % W, k // W)."""
         n, ch = rows.shape
         width = int(min(TEX_WIDTH, 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))))
         height = (n + width - 1) // width
@@ -190,50 +242,49 @@ class TextureStorage:
         data[:n] = rows
         self.bytes += data.nbytes
         tensor = _tensor_of(Texture, self.t.m)(_aligned(data, dtype).reshape(height, width, ch))
-        tex = Texture(tensor, use_accel=self.use_accel, filter_mode=dr.FilterMode.Nearest,
-                      wrap_mode=dr.WrapMode.Clamp)
-        return tex, width, height
+        tex = Texture(tensor, use_accel=self.use_accel, migrate=MIGRATE_TEXTURES,
+                      filter_mode=dr.FilterMode.Nearest, wrap_mode=dr.WrapMode.Clamp)
+        return TexRecords(tex, width, height)
 
-    def _fetch(self, tex, k, active, Float):
-        texture, width, height = tex
+    def _fetch(self, rec: TexRecords, k, active, Float):
         m = self.t.m
         k = m.UInt32(k)
-        x = Float(k % width) + 0.5
-        y = Float(k // width) + 0.5
+        x = Float(k % rec.width) + 0.5
+        y = Float(k // rec.width) + 0.5
         pos = (m.Array2f64 if Float is m.Float64 else m.Array2f16 if Float is m.Float16 else m.Array2f)(
-            x * (1.0 / width), y * (1.0 / height))
-        return texture.eval(pos, active)
+            x * (1.0 / rec.width), y * (1.0 / rec.height))
+        return rec.tex.eval(pos, active)
 
-    def _vec(self, tex, k, active):
+    def _vec(self, rec, k, active):
         Fs = self.t.StoreFloat
-        r = self._fetch(tex, k, active, self.t.m.Float64 if Fs is self.t.m.Float64 else self.t.m.Float)
+        r = self._fetch(rec, k, active, self.t.m.Float64 if Fs is self.t.m.Float64 else self.t.m.Float)
         F = self.t.Float
         return self.t.Vec3(F(r[0]), F(r[1]), F(r[2]))
 
     def triangle(self, i, active=True):
-        return tuple(self._vec(self.dev['tri'], 3 * i + j, active) for j in range(3))
+        return tuple(self._vec(self.tri, 3 * i + j, active) for j in range(3))
 
     def normals(self, i, active=True):
-        return tuple(self._vec(self.dev['nrm'], 3 * i + j, active) for j in range(3))
+        return tuple(self._vec(self.nrm, 3 * i + j, active) for j in range(3))
 
     def _u32(self, lo, hi):
         U = self.t.m.UInt32
         return U(lo) | (U(hi) << 16)
 
     def cell(self, c, active=True):
-        r = self._fetch(self.dev['cells'], c, active, self.t.m.Float)
+        r = self._fetch(self.cells, c, active, self.t.m.Float)
         return self._u32(r[0], r[1]), self._u32(r[2], r[3])
 
     def ref(self, k, active=True):
-        r = self._fetch(self.dev['refs'], k, active, self.t.m.Float)
+        r = self._fetch(self.refs, k, active, self.t.m.Float)
         return self._u32(r[0], r[1])
 
     def face_material(self, i, active=True):
-        return self.t.m.UInt32(self._fetch(self.dev['fmat'], i, active, self.t.m.Float)[0])
+        return self.t.m.UInt32(self._fetch(self.fmat, i, active, self.t.m.Float)[0])
 
     def material(self, mid, active=True):
         F = self.t.Float
-        g = [self._fetch(self.dev['mat'], MATERIAL_TEXELS * mid + j, active, self.t.m.Float64 if F is self.t.m.Float64
+        g = [self._fetch(self.mat, MATERIAL_TEXELS * mid + j, active, self.t.m.Float64 if F is self.t.m.Float64
                          else self.t.m.Float) for j in range(4)]
         V = self.t.Vec3
         return MaterialRecord(V(g[0][0], g[0][1], g[0][2]), V(g[1][0], g[1][1], g[1][2]),
@@ -271,11 +322,5 @@ def _tensor_of(Texture, m):
     return {m.Texture2f: m.TensorXf, m.Texture2f16: m.TensorXf16, m.Texture2f64: m.TensorXf64}[Texture]
 
 
-def bind(storage, dev: dict):
-    """A view of ``storage`` reading from ``dev`` (the same arrays, as passed into a frozen frame)."""
-    view = copy.copy(storage)
-    view.dev = dev
-    return view
-
-
-STORAGES = {"gather": GatherStorage, "texture": TextureStorage}
+STORAGES: dict[str, type] = {cls.kind: cls for cls in (GatherStorage, TextureStorage)}
+"""The storages by name (a variant's ``storage``)."""

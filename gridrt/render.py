@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import time
 
 import drjit as dr
@@ -10,19 +11,31 @@ import numpy as np
 from . import backend as _backend
 from . import variants as _variants
 from .grid import build_grid
-from .layout import STORAGES, Types, bind
+from .layout import STORAGES, Storage, Types
 from .scene import Scene
 from .traverse import INVALID, TESTS_PER_ITERATION, GridConstants, Traverser
 from .whitted import Shader
 
-FREEZE_CUDA_TEXTURES = False
-"""Freeze frames that read CUDA hardware textures (held by the renderer, not passed as inputs).
-Dr.Jit 1.5 refuses to record such a frame (``results/gpu/probe_texture_freeze.h200.txt``);
-``tools/probe_texture_freeze.py`` checks a newer Dr.Jit."""
+FREEZE_CUDA_TEXTURES = os.environ.get("GRIDRT_FREEZE_CUDA_TEXTURES", "1") != "0"
+"""Freeze frames that read CUDA hardware textures too (the storage, textures included, is an input
+of the frozen frame). ``GRIDRT_FREEZE_CUDA_TEXTURES=0`` traces such frames anew each frame instead,
+for a Dr.Jit whose replay of hardware textures fails (``tools/probe_texture_freeze.py`` tells)."""
 
 TILE_ROWS = 4
 """Primary rays go down strips this many rows high, so 16 (32) consecutive lanes trace a 4x4 (8x4)
 tile of pixels: an AVX-512 packet (a CUDA warp)."""
+
+
+class FrameInputs:
+    """Everything a frame reads from device memory: what a frozen frame records as its inputs.
+
+    storage: the scene and grid (``gridrt.layout.Storage``); opaque: None for variants that bake
+    camera, grid and lights into the kernel as literals, else their device copies (RT(GPU)).
+    """
+    DRJIT_STRUCT = {"storage": object, "opaque": object}
+
+    def __init__(self, storage: Storage | None = None, opaque: dict | None = None):
+        self.storage, self.opaque = storage, opaque
 
 
 class Renderer:
@@ -78,35 +91,34 @@ class Renderer:
             cam["inv_size"] = [dr.opaque(F, x) for x in c["inv_size"]]
             opaque = {"grid": GridConstants.opaque(self.grid, self.types),
                       "shade": Shader.opaque(scene, self.types), "camera": cam}
-        hw_textures = self.backend == "cuda" and self.variant.storage == "texture"
-        # Dr.Jit 1.5 cannot freeze a frame that reads CUDA hardware textures: it aborts ("jit_var(r0):
-        # unknown variable") when they are inputs and refuses to record when they are not. Such
-        # frames read them from the renderer (dev None) and, unless FREEZE_CUDA_TEXTURES, are traced
-        # anew each frame (their kernels stay cached).
-        self._inputs = {"dev": None if hw_textures else self.storage.dev, "opaque": opaque}
-        if hw_textures:
-            # A frozen function infers its backend from its inputs, and these are all textures.
-            self._inputs["backend"] = dr.zeros(m.UInt32, 1)
+        self._inputs = FrameInputs(self.storage, opaque)
         dr.eval()
         dr.sync_thread()
         t2 = time.perf_counter()
         self.stats = {"grid_seconds": t1 - t0, "upload_seconds": t2 - t1, "grid": self.grid.stats.as_dict(),
                       "device_bytes": int(self.storage.bytes), "variant": self.variant.name,
                       "backend": self.backend, "features": Shader.compiled_features(scene, general)}
+        hw_textures = self.backend == "cuda" and self.variant.storage == "texture"
         self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not hw_textures)
         self._frame = dr.freeze(self._trace_frame) if self.frozen else self._trace_frame
         self._recorded = False
 
-    def shader(self, inputs=None) -> Shader:
+    @property
+    def recordings(self) -> int:
+        """How many times the frame function was traced: 1 once frames replay (0 before the first
+        frame, or when frames are not frozen)."""
+        return self._frame.n_recordings if self.frozen else 0
+
+    def shader(self, inputs: FrameInputs | None = None) -> Shader:
         """The traversal and shading pipeline over ``inputs`` (default: this renderer's own).
 
         Literal constants are created here, not in __init__, so that a frozen frame records them.
         """
         inputs = self._inputs if inputs is None else inputs
-        opaque = inputs["opaque"]
-        storage = self.storage if inputs["dev"] is None else bind(self.storage, inputs["dev"])
-        gc = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
-        traverser = Traverser(storage, gc, self.variant.intersector, self.skip_empty, self._per_iteration)
+        opaque = inputs.opaque
+        constants = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
+        traverser = Traverser(inputs.storage, constants, self.variant.intersector, self.skip_empty,
+                              self._per_iteration)
         return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general)
 
     def _camera_values(self) -> dict:
@@ -118,9 +130,9 @@ class Renderer:
         return {"eye": vec(cam.eye), "right": vec(r * th * aspect), "up": vec(u * th), "forward": vec(f),
                 "inv_size": [1.0 / cam.width, 1.0 / cam.height]}
 
-    def _camera(self, inputs) -> dict:
-        if inputs["opaque"] is not None:
-            return inputs["opaque"]["camera"]
+    def _camera(self, inputs: FrameInputs) -> dict:
+        if inputs.opaque is not None:
+            return inputs.opaque["camera"]
         V = self.types.Vec3
         c = self._camera_values()
         out = {k: V(*c[k]) for k in ("eye", "right", "up", "forward")}

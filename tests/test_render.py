@@ -29,6 +29,19 @@ def test_inside_sphere_is_half(sphere, variant):
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
+def test_every_variant_replays_its_frozen_frame(variant):
+    """Frames of every variant, textures included, are recorded once and then replayed: the
+    storage is an input of the frozen frame, and a replay gives the traced image bit for bit."""
+    scene = analytic.mirror_and_wall()
+    traced = Renderer(scene, variant, backend="llvm", freeze=False).render()
+    r = Renderer(scene, variant, backend="llvm")
+    frames = [r.render() for _ in range(3)]
+    assert r.frozen and r.recordings == 1
+    for img in frames:
+        assert np.array_equal(img, traced)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_mirror_shows_the_wall(variant):
     img = render(analytic.mirror_and_wall(), variant)
     h, w, _ = img.shape

@@ -1,67 +1,106 @@
-"""Can this Dr.Jit freeze a frame that reads CUDA hardware textures? Run on the GPU machine:
+"""Can this Dr.Jit freeze a function that reads a hardware texture? A minimal reproducer.
 
-    python tools/probe_texture_freeze.py [--scene Pri_V] [--frames 20]
+    python tools/probe_texture_freeze.py [--backend cuda|llvm]
 
-Renders the texture variant gpu-ii traced anew every frame (the default on CUDA) and, in a child
-process (a failed replay aborts the process), frozen with ``gridrt.render.FREEZE_CUDA_TEXTURES``
-on. Prints whether the frozen frames match the traced ones bit for bit, and both frame and kernel
-times (medians).
+One ``Texture2f`` (16x16, one channel, nearest filter, ``use_accel=True``) is read by a function
+frozen with ``dr.freeze`` in each of the forms a caller can give it:
+
+* ``direct``: the texture is an argument;
+* ``struct``: it is a member of a ``DRJIT_STRUCT`` argument;
+* ``dataclass``: it is a field of a dataclass argument;
+* ``state_fn``: it is returned by ``state_fn`` (the function reads it from its closure);
+* ``closure``: the function reads it from its closure only (Dr.Jit 1.5 captures closures);
+
+each with the texture built ``migrate=True`` (Dr.Jit's default: on CUDA the data then lives only in
+the CUDA array and the texture's tensor is released) and ``migrate=False`` (the tensor is kept).
+Every form runs in a child process, because a failed replay can abort the process. A form passes
+when four calls (one recording, three replays) return the unfrozen result bit for bit and the
+function was recorded once. Prints one line a form and exits 0 when at least one form passes.
 """
-from __future__ import annotations
-
 import argparse
-import os
-import statistics
 import subprocess
 import sys
+from dataclasses import dataclass
 
-import numpy as np
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+FORMS = ("direct", "struct", "dataclass", "state_fn", "closure")
 
 
-def frames(scene_name: str, n: int, frozen: bool, save: str | None = None) -> str:
-    import gridrt
-    from gridrt import render
-    from gridrt.sceneio import load_scene
-    render.FREEZE_CUDA_TEXTURES = frozen
-    scene = load_scene(os.path.join(ROOT, "scenes", f"{scene_name}.toml"))
-    r = gridrt.Renderer(scene, "gpu-ii", backend="cuda")
-    img = [r.render() for _ in range(3)][-1]
-    walls, kernels = [], []
-    for _ in range(n):
-        r.render()
-        walls.append(r.stats["frame_seconds"])
-        kernels.append(r.stats["kernel_seconds"])
-    if save:
-        np.save(save, img)
-    return (f"{'frozen' if r.frozen else 'traced'}: frame {1e3 * statistics.median(walls):.2f} ms, "
-            f"kernels {1e3 * statistics.median(kernels):.2f} ms")
+def child(backend, form, migrate):
+    # No `from __future__ import annotations` here: Dr.Jit traverses a dataclass by its field
+    # annotations, which must be types, not strings.
+    import drjit as dr
+    import numpy as np
+
+    m = getattr(dr, backend)
+    data = np.arange(16 * 16, dtype=np.float32).reshape(16, 16, 1)
+    tex = m.Texture2f(m.TensorXf(data), use_accel=True, migrate=migrate,
+                      filter_mode=dr.FilterMode.Nearest, wrap_mode=dr.WrapMode.Clamp)
+
+    def read(t, k):
+        pos = m.Array2f((m.Float(k % 16) + 0.5) / 16, (m.Float(k // 16) + 0.5) / 16)
+        return t.eval(pos)[0] * 2.0
+
+    class Struct:
+        DRJIT_STRUCT = {"tex": m.Texture2f, "scale": m.Float}
+
+        def __init__(self, tex=None, scale=None):
+            self.tex, self.scale = tex, scale
+
+    @dataclass
+    class Fields:
+        tex: m.Texture2f
+        scale: m.Float
+
+    k = dr.arange(m.UInt32, 256)
+    if form == "direct":
+        f = dr.freeze(lambda t, k: read(t, k))
+        call = lambda: f(tex, k)
+    elif form == "struct":
+        s = Struct(tex, m.Float(1))
+        f = dr.freeze(lambda s, k: read(s.tex, k) * s.scale)
+        call = lambda: f(s, k)
+    elif form == "dataclass":
+        s = Fields(tex, m.Float(1))
+        f = dr.freeze(lambda s, k: read(s.tex, k) * s.scale)
+        call = lambda: f(s, k)
+    elif form == "state_fn":
+        f = dr.freeze(lambda k: read(tex, k), state_fn=lambda k: (tex,))
+        call = lambda: f(k)
+    else:
+        f = dr.freeze(lambda k: read(tex, k))
+        call = lambda: f(k)
+    expected = read(tex, k).numpy()
+    same = True
+    for _ in range(4):
+        out = call()
+        dr.eval(out)
+        same &= bool(np.array_equal(out.numpy(), expected))
+    return f"{'pass' if same and f.n_recordings == 1 else 'FAIL'} (recordings {f.n_recordings}, equal {same})"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", default="Pri_V")
-    ap.add_argument("--frames", type=int, default=20)
-    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--backend", choices=("cuda", "llvm"), default="cuda")
+    ap.add_argument("--child", nargs=2, metavar=("FORM", "MIGRATE"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        print(frames(a.scene, a.frames, True, a.child), flush=True)
+        print(child(a.backend, a.child[0], a.child[1] == "1"), flush=True)
         return 0
-    import tempfile
-    with tempfile.TemporaryDirectory() as tmp:
-        traced, frozen = os.path.join(tmp, "traced.npy"), os.path.join(tmp, "frozen.npy")
-        print(frames(a.scene, a.frames, False, traced), flush=True)
-        child = subprocess.run([sys.executable, __file__, "--scene", a.scene, "--frames", str(a.frames),
-                                "--child", frozen], capture_output=True, text=True)
-        if child.returncode != 0:
-            print(f"frozen: the child process failed (status {child.returncode}):\n{child.stderr[-2000:]}")
-            return 1
-        print(child.stdout.strip())
-        same = np.array_equal(np.load(traced), np.load(frozen))
-        print(f"frozen frames match the traced ones bit for bit: {same}")
-        return 0 if same else 1
+    import drjit as dr
+    print(f"Dr.Jit {dr.__version__}, backend {a.backend}")
+    passed = 0
+    for migrate in (True, False):
+        for form in FORMS:
+            p = subprocess.run([sys.executable, __file__, "--backend", a.backend, "--child", form,
+                                str(int(migrate))], capture_output=True, text=True, timeout=120)
+            if p.returncode == 0:
+                line = p.stdout.strip().splitlines()[-1]
+            else:
+                err = [s for s in (p.stderr or "").strip().splitlines() if s.strip()]
+                line = f"FAIL (status {p.returncode}: {err[-1][:160] if err else 'no message'})"
+            passed += line.startswith("pass")
+            print(f"migrate={str(migrate):5} {form:9} {line}", flush=True)
+    return 0 if passed else 1
 
 
 if __name__ == "__main__":
