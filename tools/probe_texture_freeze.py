@@ -16,6 +16,10 @@ the CUDA array and the texture's tensor is released) and ``migrate=False`` (the 
 Every form runs in a child process, because a failed replay can abort the process. A form passes
 when four calls (one recording, three replays) return the unfrozen result bit for bit and the
 function was recorded once. Prints one line a form and exits 0 when at least one form passes.
+
+``--gridrt SCENE`` checks gridrt's own frames instead: ``gpu-ii`` (textures) rendered traced and, in
+a child process, frozen; passes when every frozen frame equals the traced one bit for bit after a
+single recording, and prints both frame and kernel times (medians).
 """
 import argparse
 import subprocess
@@ -78,11 +82,59 @@ def child(backend, form, migrate):
     return f"{'pass' if same and f.n_recordings == 1 else 'FAIL'} (recordings {f.n_recordings}, equal {same})"
 
 
+def gridrt_frames(backend, scene_name, frozen, frames=20, save=None):
+    import os
+    import statistics
+    import numpy as np
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, root)
+    import gridrt
+    from gridrt.sceneio import load_scene
+    scene = load_scene(os.path.join(root, "scenes", f"{scene_name}.toml"))
+    r = gridrt.Renderer(scene, "gpu-ii", backend=backend, freeze=frozen)
+    first = r.render()
+    walls, kernels, same = [], [], True
+    for _ in range(frames):
+        img = r.render()
+        same &= bool(np.array_equal(img, first))
+        walls.append(r.stats["frame_seconds"])
+        kernels.append(r.stats["kernel_seconds"])
+    if save:
+        np.save(save, first)
+    return (f"{'frozen' if frozen else 'traced'} gpu-ii {scene_name}: frame {1e3 * statistics.median(walls):.3f} ms, "
+            f"kernels {1e3 * statistics.median(kernels):.3f} ms, recordings {r.recordings}, "
+            f"frames equal the first: {same}")
+
+
+def check_gridrt(backend, scene_name) -> int:
+    import tempfile
+    import numpy as np
+    with tempfile.TemporaryDirectory() as tmp:
+        traced, frozen = f"{tmp}/traced.npy", f"{tmp}/frozen.npy"
+        print(gridrt_frames(backend, scene_name, False, save=traced), flush=True)
+        p = subprocess.run([sys.executable, __file__, "--backend", backend, "--gridrt", scene_name,
+                            "--child", "frozen", frozen], capture_output=True, text=True, timeout=300)
+        if p.returncode != 0:
+            err = [s for s in (p.stderr or "").strip().splitlines() if s.strip()]
+            print(f"frozen gpu-ii {scene_name}: FAIL (status {p.returncode}: {err[-1][:300] if err else 'no message'})")
+            return 1
+        print(p.stdout.strip().splitlines()[-1])
+        same = bool(np.array_equal(np.load(traced), np.load(frozen)))
+        print(f"frozen frames equal the traced ones bit for bit: {same}")
+        return 0 if same else 1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--backend", choices=("cuda", "llvm"), default="cuda")
+    ap.add_argument("--gridrt", metavar="SCENE", help="check gridrt's gpu-ii frames of this scene instead")
     ap.add_argument("--child", nargs=2, metavar=("FORM", "MIGRATE"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.gridrt and a.child:
+        print(gridrt_frames(a.backend, a.gridrt, True, save=a.child[1]), flush=True)
+        return 0
+    if a.gridrt:
+        return check_gridrt(a.backend, a.gridrt)
     if a.child:
         print(child(a.backend, a.child[0], a.child[1] == "1"), flush=True)
         return 0
