@@ -154,14 +154,22 @@ def sweep_jobs(p: Profile, backend: str) -> list[Job]:
     return jobs
 
 
+def sweep_speeds(p: Profile, scene: str, backend: str, store: RunStore) -> dict:
+    """grid n -> Speed of gpu-ii over the scene's sweep (None where not measured)."""
+    return {g: _speed(store, frames_cfg(p, scene, "gpu-ii", backend, g)) for g in p.sweeps.get(scene, ())}
+
+
 def best_grid(p: Profile, scene: str, backend: str, store: RunStore) -> tuple[int | None, float | None]:
-    """(n, fps) of the fastest measured grid of the scene's sweep; (None, None) before measuring."""
-    best = (None, None)
-    for g in p.sweeps.get(scene, ()):
-        f = store.figures(frames_cfg(p, scene, "gpu-ii", backend, g))
-        if f and (best[1] is None or f["fps"] > best[1]):
-            best = (g, f["fps"])
-    return best
+    """(n, fps) of the fastest measured grid of the scene's sweep, compared on the sweep's ``basis``
+    (wall fps, or kernel fps where some frames are not bound by their kernels); fps is on that
+    basis. (None, None) before measuring."""
+    speeds = sweep_speeds(p, scene, backend, store)
+    on = basis(speeds.values())
+    measured = {g: rate(sp, on) for g, sp in speeds.items() if rate(sp, on) is not None}
+    if not measured:
+        return None, None
+    g = max(measured, key=measured.get)
+    return g, measured[g]
 
 
 def viii_cfg(p: Profile, scene: str, backend: str, store: RunStore) -> dict:
@@ -295,15 +303,62 @@ def _ratio(a, b):
     return a / b if a is not None and b else None
 
 
+BOUND_BY_KERNELS = 1.2
+"""A frame whose median wall time is within this factor of its kernels' median time is bound by its
+kernels: its wall fps is then the tracer's own figure. Past it, launches and host work dominate,
+and the kernel fps is what tells how fast the tracer is."""
+
+
+@dataclass(frozen=True)
+class Speed:
+    """One configuration's frame rates: ``fps`` = 1 / median wall time per frame, ``kernel_fps`` =
+    1 / median summed kernel time per frame (``dr.kernel_history``; None where not recorded)."""
+    fps: float
+    kernel_fps: float | None = None
+
+    @staticmethod
+    def of(figures: dict | None) -> "Speed | None":
+        if figures is None:
+            return None
+        k = (figures.get("kernel_s") or {}).get("median")
+        return Speed(figures["fps"], 1.0 / k if k else None)
+
+    @property
+    def kernel_bound(self) -> bool:
+        return self.kernel_fps is None or self.kernel_fps <= BOUND_BY_KERNELS * self.fps
+
+
+def basis(speeds) -> str:
+    """'wall' when every measured speed is bound by its kernels, else 'kernel': comparisons (best
+    grid, variant ratios) then use the kernel fps of all of them, so that host time measured on some
+    and not on others cannot decide them."""
+    return "wall" if all(sp.kernel_bound for sp in speeds if sp is not None) else "kernel"
+
+
+def rate(speed: Speed | None, on: str):
+    """The fps of ``speed`` on basis ``on`` ('wall' or 'kernel'); None when not measured."""
+    if speed is None:
+        return None
+    return speed.fps if on == "wall" else speed.kernel_fps
+
+
+def _speed(store: RunStore, cfg: dict) -> Speed | None:
+    return Speed.of(store.figures(cfg))
+
+
 def _fps(store: RunStore, cfg: dict):
+    return rate(_speed(store, cfg), "wall")
+
+
+def _contender_speeds(store: RunStore, cfg: dict) -> dict[str, Speed]:
+    """name -> Speed of a 'compare' record ({} when not measured)."""
     f = store.figures(cfg)
-    return None if f is None else f["fps"]
+    return {} if f is None else {n: Speed.of(c) for n, c in f["contenders"].items()}
 
 
 def _contenders(store: RunStore, cfg: dict) -> dict:
-    """name -> fps of a 'compare' record ({} when not measured)."""
-    f = store.figures(cfg)
-    return {} if f is None else {n: c["fps"] for n, c in f["contenders"].items()}
+    """name -> wall fps of a 'compare' record ({} when not measured)."""
+    return {n: sp.fps for n, sp in _contender_speeds(store, cfg).items()}
 
 
 def _res_note(p: Profile, scenes, scale=None) -> str:
@@ -347,20 +402,26 @@ def _header(p: Profile, plat: str, backend: str) -> list[str]:
 def table_vii(p, store, plat, backend) -> Table:
     spec = paper.load()["tables"]["VII"]
     grid_cols = spec["columns"][1:]
-    cols = ["scene"] + [f"{pre}_{c}" for c in grid_cols for pre in ("paper", "ours")] + ["paper_best", "ours_best"]
+    cols = ["scene"] + [f"{pre}_{c}" for c in grid_cols for pre in ("paper", "ours", "ours_kernel")]
+    cols += ["paper_best", "ours_best", "ours_basis"]
     rows = []
     for r in paper.table("VII"):
         s = r["scene"]
-        row, ours = [s], {}
+        speeds = sweep_speeds(p, s, backend, store)
+        row = [s]
         for g, c in zip(spec["grid_sizes"], grid_cols):
-            ours[g] = _fps(store, frames_cfg(p, s, "gpu-ii", backend, g)) if g in p.sweeps.get(s, ()) else None
-            row += [r[c], ours[g]]
+            sp = speeds.get(g)
+            row += [r[c], rate(sp, "wall"), rate(sp, "kernel")]
         pbest = max(zip(spec["grid_sizes"], grid_cols), key=lambda gc: r[gc[1]])[0]
-        obest = max((g for g in ours if ours[g] is not None), key=lambda g: ours[g], default=None)
-        rows.append(row + [pbest, obest])
+        measured = [sp for sp in speeds.values() if sp is not None]
+        rows.append(row + [pbest, best_grid(p, s, backend, store)[0], basis(measured) if measured else None])
     notes = _header(p, plat, backend) + [
         f"fps of RT(GPU-ii) (variant gpu-ii). Paper: {spec['gpu']} at 640x480. " + _res_note(p, PRI),
-        "paper_best / ours_best: the grid n (n x n x n) with the highest fps in the row."]
+        "ours_X: fps from the median wall time per frame; ours_kernel_X: fps from the median sum of the frame's "
+        "kernel times (dr.kernel_history).",
+        f"paper_best / ours_best: the grid n (n x n x n) with the highest fps in the row. Ours is taken on "
+        f"ours_basis: 'wall' where every frame of the row takes at most {BOUND_BY_KERNELS}x its kernels' time "
+        "(the frames are bound by the tracer), else 'kernel' (host time would decide it otherwise)."]
     return Table(f"table_VII.{plat_key(store.slug, backend)}",
                  f"Table VII: fps of RT(GPU-ii) over grid size — ours on {plat} ({backend})", cols, rows, notes)
 
@@ -369,25 +430,32 @@ def table_viii(p, store, plat, backend) -> Table:
     names = {"gpu": "rt_gpu_fps", "gpu-ml": "rt_gpu_ml_fps", "gpu-ii": "rt_gpu_ii_fps"}
     cols = ["scene", "paper_optimal_grid", "ours_optimal_grid"]
     cols += [f"{pre}_{names[v]}" for v in VIII_VARIANTS for pre in ("paper", "ours")]
-    cols += ["paper_ml_over_gpu", "ours_ml_over_gpu", "paper_ii_over_ml", "ours_ii_over_ml"]
+    cols += [f"ours_kernel_{names[v]}" for v in VIII_VARIANTS]
+    cols += ["paper_ml_over_gpu", "ours_ml_over_gpu", "paper_ii_over_ml", "ours_ii_over_ml", "ours_basis"]
     rows = []
     for r in paper.table("VIII"):
         s = r["scene"]
         g = best_grid(p, s, backend, store)[0] if s in p.sweeps else None
-        fps = _contenders(store, viii_cfg(p, s, backend, store)) if g is not None else {}
-        fps = {v: fps.get(v) for v in VIII_VARIANTS}
+        speeds = _contender_speeds(store, viii_cfg(p, s, backend, store)) if g is not None else {}
+        speeds = {v: speeds.get(v) for v in VIII_VARIANTS}
+        on = basis(speeds.values()) if any(speeds.values()) else None
+        fps = {v: rate(speeds[v], on) for v in VIII_VARIANTS}
         row = [s, r["optimal_grid"], g]
         for v in VIII_VARIANTS:
-            row += [r[names[v]], fps[v]]
+            row += [r[names[v]], rate(speeds[v], "wall")]
+        row += [rate(speeds[v], "kernel") for v in VIII_VARIANTS]
         row += [round(r["rt_gpu_ml_fps"] / r["rt_gpu_fps"], 3), _ratio(fps["gpu-ml"], fps["gpu"]),
-                round(r["rt_gpu_ii_fps"] / r["rt_gpu_ml_fps"], 3), _ratio(fps["gpu-ii"], fps["gpu-ml"])]
+                round(r["rt_gpu_ii_fps"] / r["rt_gpu_ml_fps"], 3), _ratio(fps["gpu-ii"], fps["gpu-ml"]), on]
         rows.append(row)
     t = paper.load()["text"]
     notes = _header(p, plat, backend) + [
         "Each variant at the scene's best grid as we measured it (Table VII's sweep), the three timed frame by "
-        "frame in turn (so ours_rt_gpu_ii_fps is a new measurement, not Table VII's). gpu: global-memory "
-        "gathers, opaque constants; gpu-ml: textures and literal constants; gpu-ii: gpu-ml with the Möller-"
-        "Trumbore test. " + _res_note(p, PRI),
+        "frame in turn (so ours_rt_gpu_ii_fps is a new measurement, not Table VII's), all three frozen (each "
+        "frame replays its recorded kernels). gpu: global-memory gathers, opaque constants; gpu-ml: textures "
+        "and literal constants; gpu-ii: gpu-ml with the Möller-Trumbore test. " + _res_note(p, PRI),
+        "ours_rt_*_fps from the median wall time per frame, ours_kernel_* from the median summed kernel time. "
+        f"The ratios ours_ml_over_gpu and ours_ii_over_ml are taken on ours_basis: wall fps where all three "
+        f"frames take at most {BOUND_BY_KERNELS}x their kernels' time, else kernel fps.",
         f"The paper's text: gpu-ml {t['ml_vs_gpu_speedup']}x gpu, gpu-ii {t['ii_vs_ml_speedup']}x gpu-ml."]
     if backend == "llvm":
         notes.append("On the LLVM backend Dr.Jit emulates textures in software, so 'texture memory' costs "
@@ -402,37 +470,42 @@ def table_ix_xi(p, store, plat, backend) -> Table:
     cols = []
     for s in BIG:
         k = s.lower()
-        cols += [f"{k}_grid"] + [f"paper_{t}_{k}_fps" for t in papers] + [f"ours_{k}_fps"]
+        cols += [f"{k}_grid"] + [f"paper_{t}_{k}_fps" for t in papers] + [f"ours_{k}_fps", f"ours_kernel_{k}_fps"]
     rows = []
     for i in range(len(papers["IX"])):
         row = []
         for s in BIG:
             k = s.lower()
             g = papers["IX"][i][f"{k}_grid"]
-            ours = _fps(store, frames_cfg(p, s, "gpu-ii", backend, g)) if g in p.sweeps.get(s, ()) else None
-            row += [g] + [papers[t][i][f"{k}_fps"] for t in papers] + [ours]
+            sp = _speed(store, frames_cfg(p, s, "gpu-ii", backend, g)) if g in p.sweeps.get(s, ()) else None
+            row += [g] + [papers[t][i][f"{k}_fps"] for t in papers] + [rate(sp, "wall"), rate(sp, "kernel")]
         rows.append(row)
     notes = _header(p, plat, backend) + [
         "fps of RT(GPU-ii) over grid size. Paper: " + ", ".join(f"Table {t} = {g}" for t, g in gpus.items())
-        + "; Dragon and Buddha at 640x480, Alexandra at 800x600. " + _res_note(p, BIG)]
+        + "; Dragon and Buddha at 640x480, Alexandra at 800x600. " + _res_note(p, BIG),
+        "ours_*_fps from the median wall time per frame, ours_kernel_*_fps from the median summed kernel time."]
     return Table(f"table_IX-XI.{plat_key(store.slug, backend)}",
                  f"Tables IX-XI: Dragon, Buddha, Alexandra over grid size — ours on {plat} ({backend})",
                  cols, rows, notes)
 
 
 def table_xii(p, store, plat, backend) -> Table:
-    cols = ["scene", "grid", "paper_cpu_fps", "ours_cpu_fps", "paper_gpu_fps", "ours_gpu_fps",
-            "paper_acceleration", "ours_acceleration"]
+    cols = ["scene", "grid", "paper_cpu_fps", "ours_cpu_fps", "ours_kernel_cpu_fps", "paper_gpu_fps", "ours_gpu_fps",
+            "ours_kernel_gpu_fps", "paper_acceleration", "ours_acceleration", "ours_basis"]
     rows = []
     for r in paper.table("XII"):
         s, g = r["scene"], r["grid"]
-        fps = _contenders(store, xii_cfg(p, s, g, backend)) if s in p.xii else {}
-        cpu, gpu = fps.get("cpu-ii"), fps.get("gpu-ii")
-        rows.append([s, g, r["cpu_fps"], cpu, r["gpu_fps"], gpu, r["acceleration"], _ratio(gpu, cpu)])
+        speeds = _contender_speeds(store, xii_cfg(p, s, g, backend)) if s in p.xii else {}
+        cpu, gpu = speeds.get("cpu-ii"), speeds.get("gpu-ii")
+        on = basis([cpu, gpu]) if cpu or gpu else None
+        rows.append([s, g, r["cpu_fps"], rate(cpu, "wall"), rate(cpu, "kernel"), r["gpu_fps"], rate(gpu, "wall"),
+                     rate(gpu, "kernel"), r["acceleration"], _ratio(rate(gpu, on), rate(cpu, on)), on])
     notes = _header(p, plat, backend) + [
         "CPU = RT(CPU-ii) (variant cpu-ii: gathers, literals, Möller-Trumbore, always on the LLVM backend); "
         "GPU = RT(GPU-ii) (variant gpu-ii: textures, literals, Möller-Trumbore); "
-        "acceleration = GPU fps / CPU fps; the two are timed frame by frame in turn. Paper: GTX260 PC. "
+        "acceleration = GPU fps / CPU fps on ours_basis (wall fps where both frames take at most "
+        f"{BOUND_BY_KERNELS}x their kernels' time, else kernel fps); the two are timed frame by frame in turn. "
+        "Paper: GTX260 PC. "
         + _res_note(p, XII_SCENES)]
     if backend == "llvm":
         notes.append("**This machine has no GPU: the 'GPU' column is gpu-ii on the LLVM backend too**, so both "
@@ -447,24 +520,28 @@ def table_xii(p, store, plat, backend) -> Table:
 
 def table_best_grid(p, store, plat, backend) -> Table:
     cols = ["scene", "triangles", "cbrt_n", "three_cbrt_n", "paper_best_grid", "paper_in_range", "ours_best_grid",
-            "ours_best_fps", "ours_in_range", "auto_grid", "auto_fps", "auto_over_best"]
+            "ours_best_fps", "ours_basis", "ours_in_range", "auto_grid", "auto_fps", "auto_over_best"]
     rows = []
     for s in p.sweeps:
         n = scene_counts(s)["triangles"]
         lo, hi = n ** (1 / 3), 3 * n ** (1 / 3)
         pb = paper.scene(s)["grid"]
         g, fps = best_grid(p, s, backend, store)
+        on = basis(sweep_speeds(p, s, backend, store).values())
         auto = store.figures(frames_cfg(p, s, "gpu-ii", backend, "auto")) if p.auto else None
         auto_grid = "x".join(map(str, auto["grid"]["resolution"])) if auto else None
-        rows.append([s, n, lo, hi, pb, lo <= pb <= hi, g, fps, (lo <= g <= hi) if g else None, auto_grid,
-                     auto["fps"] if auto else None, _ratio(auto["fps"] if auto else None, fps)])
+        auto_fps = rate(Speed.of(auto), on)
+        rows.append([s, n, lo, hi, pb, lo <= pb <= hi, g, fps, on if g else None, (lo <= g <= hi) if g else None,
+                     auto_grid, auto_fps, _ratio(auto_fps, fps)])
     notes = _header(p, plat, backend) + [
         "The paper (Section V.C) finds the best grid between cbrt(N) and 3 cbrt(N) cells along the shortest "
         "axis (N triangles); our grids are cubic n x n x n, as the paper's, so n is compared directly. "
         "Best = the fastest of the paper's sizes for that scene (our sweep is no finer). 'auto' is gridrt.grid's "
         "rule: Thrane and Simonsen's 3 cbrt(N) cells along the shortest axis with cubic cells, scaled down where "
         "that would exceed 32 cells per triangle (flat scenes such as the Pri floors); "
-        "auto_over_best = fps(auto) / fps(best), above 1 when auto beats every swept size."]
+        "auto_over_best = fps(auto) / fps(best), above 1 when auto beats every swept size. ours_best_fps and "
+        f"auto_fps are on ours_basis: wall fps where every frame of the sweep takes at most {BOUND_BY_KERNELS}x its "
+        "kernels' time, else kernel fps."]
     return Table(f"best_grid.{plat_key(store.slug, backend)}",
                  f"Best grid size against cbrt(N)..3 cbrt(N) and 'auto' — ours on {plat} ({backend})",
                  cols, rows, notes)
