@@ -12,30 +12,38 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-bench hits skip probe count variants-Pri_V variants-Bunny validate backends grid_device} "
-step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first)
+only=" ${GPU_ONLY:-probe probe-gridrt bench variants hits skip count validate backends grid_device} "
+step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
-  case "$only" in *" $name "*) ;; *) return ;; esac
+  case "$only" in *" $name "*) ;; *) return 0 ;; esac
   local left=$(( deadline - $(date +%s) ))
   [ "$left" -lt "$secs" ] && secs=$left
-  [ "$secs" -le 5 ] && { echo "== $name skipped (no time left)"; return; }
+  [ "$secs" -le 5 ] && { echo "== $name skipped (no time left)"; return 0; }
   echo "== $name"
   local t0=$(date +%s)
   timeout "$secs" "$@" > "$work/$name.log" 2>&1; local rc=$?
   echo "   rc=$rc $(( $(date +%s) - t0 )) s"; tail -n 30 "$work/$name.log"
+  return $rc
 }
+paper_scenes=$(for s in Pri_I Pri_II Pri_III Pri_IV Pri_V Dist_I Dist_II Dist_III Alexandra Bunny Dragon Buddha; do
+  printf 'scenes/%s.toml ' "$s"; done)
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$work/gpu.txt"
 nproc > "$work/cpus.txt"
 # in order of what matters most
+# Can frames that read hardware textures be frozen? If gridrt's own check fails, texture variants
+# are traced anew for the rest of the session (and the logs say so).
+step probe 90 python3 tools/probe_texture_freeze.py --backend cuda
+if ! step probe-gridrt 90 python3 tools/probe_texture_freeze.py --backend cuda --gridrt Pri_V; then
+  echo "   texture frames not frozen in this session: GRIDRT_FREEZE_CUDA_TEXTURES=0"
+  export GRIDRT_FREEZE_CUDA_TEXTURES=0
+fi
 step bench 170 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
+# every variant on every paper scene at the paper's resolution: frame against kernel time
+step variants 150 python3 benchmarks/bench_variants.py --scene $paper_scenes --frames 20 --json "$work/variants.json"
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
   --skip both --json "$work/hits.json"
 step skip 80 python3 benchmarks/bench_traversal.py --backend cuda --frames 10
-step probe 60 python3 tools/probe_texture_freeze.py
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
-for s in Pri_V Bunny; do
-  step "variants-$s" 40 python3 benchmarks/bench_variants.py --scene scenes/$s.toml --frames 20
-done
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
