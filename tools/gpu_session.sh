@@ -12,7 +12,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench variants hits skip count validate backends grid_device} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -40,6 +40,8 @@ fi
 step bench 170 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
 # every variant on every paper scene at the paper's resolution: frame against kernel time
 step variants 150 python3 benchmarks/bench_variants.py --scene $paper_scenes --frames 20 --json "$work/variants.json"
+# what limits the kernels: registers and spills from the driver, the PTX's instruction mix
+step resources 60 python3 tools/kernel_resources.py --scene Pri_V Bunny Dragon --variant gpu gpu-ml gpu-ii
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
   --skip both --json "$work/hits.json"
 step skip 80 python3 benchmarks/bench_traversal.py --backend cuda --frames 10
