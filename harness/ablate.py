@@ -18,6 +18,9 @@ Every configuration records (as a ``harness.measure`` record, kind 'ablate', so 
 * speed: fps (1 / median wall time per frame), the wall and kernel times, and x_base: fps over
   the baseline's fps, the two timed frame by frame in turn (``measure.time_interleaved``) so that
   load from other processes cancels out of the ratio; the Pareto front is taken on x_base;
+  fps_mitsuba and fps_mitsuba_traced: Mitsuba's whitted render at the configuration's spp and
+  max_depth, frozen (like gridrt's frames) and traced anew, timed in the same turns, and
+  x_mitsuba = fps / fps_mitsuba;
 * ssim_ref, psnr_ref: against the most accurate configuration of the sweep, the *reference*:
   fp64, the sweep's highest spp and deepest max_depth, at the baseline's grid (the grid changes
   which cells are visited, not the hits);
@@ -52,8 +55,9 @@ import numpy as np
 
 from harness.files import replacing
 
-from .measure import (REPO, Job, Protocol, RunStore, build_figures, frames_config, grid_label, gridrt_renderer,
-                      load_scene, mitsuba_image, platform_name, platform_slug, report_failures, run_jobs, scaled_size,
+from .measure import (MITSUBA, MITSUBA_CONTENDERS, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, build_figures,
+                      frames_config, grid_label, gridrt_renderer, load_scene, mitsuba_image, mitsuba_renderer,
+                      platform_name, platform_slug, report_failures, run_jobs, scaled_size,
                       scene_settings, time_interleaved)
 
 DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
@@ -297,7 +301,9 @@ def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.nd
     """(figures, last image) of a configuration timed frame by frame in turn with its baseline.
 
     Figures: the configuration's time figures and build figures, fps_base (the baseline's fps in
-    the same window) and x_base = fps / fps_base.
+    the same window) and x_base = fps / fps_base; fps_mitsuba and fps_mitsuba_traced: Mitsuba's
+    whitted render of the configuration's spp and max_depth, frozen and traced anew, timed in the
+    same turns, and x_mitsuba = fps / fps_mitsuba (None where Mitsuba cannot run).
     """
     base = baseline_of(config)
     same = all(grid_label(config[k]) == grid_label(base[k]) for k in ("variant", "grid", "spp", "max_depth"))
@@ -308,10 +314,20 @@ def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.nd
     if not same:
         rb, renders["base"], _ = gridrt_renderer(base)
         keep.append(rb)
+    mitsuba_error = None
+    try:
+        for name, frozen in MITSUBA_CONTENDERS.items():
+            _, renders[name] = mitsuba_renderer(config, frozen)
+    except Exception as e:  # Mitsuba absent (e.g. a bare GPU machine): the rest still stands
+        mitsuba_error = f"{type(e).__name__}: {e}"
     timed = time_interleaved(renders, protocol)
     figs = dict(timed["config"], load_s=load_s, **build_figures(r))
     figs["fps_base"] = timed["base"]["fps"] if not same else figs["fps"]
     figs["x_base"] = figs["fps"] / figs["fps_base"]
+    fm, ft = (timed[n]["fps"] if n in timed else None for n in (MITSUBA, MITSUBA_TRACED))
+    figs.update(fps_mitsuba=fm, fps_mitsuba_traced=ft, x_mitsuba=fm and figs["fps"] / fm)
+    if mitsuba_error:
+        figs["mitsuba_timing_error"] = mitsuba_error
     img = last["img"]
     del keep, r
     return figs, img
@@ -392,7 +408,8 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
 # ---------------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------------
-COLUMNS = ["axis", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "x_base", "wall_ms", "kernel_ms",
+COLUMNS = ["axis", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "x_base", "fps_mitsuba",
+           "x_mitsuba", "fps_mitsuba_traced", "wall_ms", "kernel_ms",
            "ssim_ref", "psnr_ref", "ssim_mitsuba", "psnr_mitsuba", "hit_disagree", "tri_disagree", "acne",
            "acne_no_offset", "shadow_mismatch", "pareto"]
 
@@ -422,7 +439,10 @@ def write_outputs(scene: str, rows: list[dict], folder: str, plat: str, tag: str
                    f"the scene's max_depth; reference: {REFERENCE_VARIANT}, spp {r0['ref_spp']} "
                    f"({r0['ref_spp']} x {r0['ref_spp']} samples per pixel), max_depth {r0['ref_depth']}, the "
                    "baseline's grid. fps = 1/median wall time per frame; x_base = fps over the baseline's fps, the "
-                   "two timed frame by frame in turn. ssim_ref/psnr_ref against the reference; "
+                   "two timed frame by frame in turn with Mitsuba's whitted render of the row's spp and max_depth, "
+                   "frozen (fps_mitsuba: recorded once with dr.freeze and replayed, the same image bit for bit) and "
+                   "traced anew (fps_mitsuba_traced); x_mitsuba = fps / fps_mitsuba, frozen against frozen. "
+                   "ssim_ref/psnr_ref against the reference; "
                    "*_mitsuba against Mitsuba at the row's own spp and max_depth; hit_disagree/tri_disagree against "
                    "Embree on the primary rays; acne: fraction of lit-facing pixels whose offset shadow ray hits the "
                    "triangle it left; acne_no_offset: the same from the surface itself; shadow_mismatch: pixels "
@@ -453,11 +473,12 @@ def summarise(results: dict[str, list[dict]]) -> list[str]:
                   f"Baseline gpu-ii, grid {grid_label(base['base_grid'])} ({base['grid_resolution']}), spp 1, "
                   f"{base['width']}x{base['height']}: {base['fps']:.2f} fps, SSIM {base['ssim_ref']:.4f} to the "
                   "reference" + (f" (which runs at {ref['x_base']:.3f} x the baseline's speed)" if ref else "") + ".",
-                  "", "| on the front | fps | x baseline | SSIM to ref | PSNR to ref | SSIM to Mitsuba | acne | "
-                  "acne without offset |", "|---|---|---|---|---|---|---|---|"]
+                  "", "| on the front | fps | x baseline | x Mitsuba frozen | SSIM to ref | PSNR to ref | "
+                  "SSIM to Mitsuba | acne | acne without offset |", "|---|---|---|---|---|---|---|---|---|"]
         for r in sorted((r for r in ok if r["pareto"]), key=lambda r: -r["x_base"]):
             sm = "—" if r.get("ssim_mitsuba") is None else f"{r['ssim_mitsuba']:.4f}"
-            lines.append(f"| {short_label(r)} | {r['fps']:.2f} | {r['x_base']:.2f} | {r['ssim_ref']:.4f} | "
+            xm = "—" if r.get("x_mitsuba") is None else f"{r['x_mitsuba']:.2f}"
+            lines.append(f"| {short_label(r)} | {r['fps']:.2f} | {r['x_base']:.2f} | {xm} | {r['ssim_ref']:.4f} | "
                          f"{r['psnr_ref']:.1f} | {sm} | {r.get('acne', float('nan')):.2e} | "
                          f"{r.get('acne_no_offset', float('nan')):.2e} |")
         lines.append("")
@@ -516,7 +537,10 @@ def main(argv=None) -> int:
     lines = [f"# Ablation summary — {plat} ({backend})", "",
              "Each scene's Pareto front of (speed, SSIM to its reference), fastest first. 'x baseline' is the "
              f"fps over the baseline's ({BASE_VARIANT}, grid {BASE_GRID}, spp 1), the two timed frame by frame in "
-             "turn so that load from other processes cancels out; the front is taken on it. acne: lit-facing pixels "
+             "turn so that load from other processes cancels out; the front is taken on it. 'x Mitsuba frozen' is "
+             "the fps over that of Mitsuba's whitted render at the row's spp and max_depth, frozen as gridrt's "
+             "frames are (recorded once with dr.freeze, replayed; the same image bit for bit), timed in the same "
+             "turns (the tables beside this file also give it traced anew). acne: lit-facing pixels "
              "whose shadow ray, offset as the renderer offsets it, hits the triangle it left; 'acne without "
              "offset': the same ray from the surface itself. The tables and plots beside this file hold every "
              "configuration.", ""] + summarise(results)

@@ -518,8 +518,10 @@ def gridrt_renderer(config: dict, variant: str | None = None):
     last = {}
 
     def frame():
+        # Wall time until the image is in a numpy array, as Mitsuba's frames are timed.
+        t0 = time.perf_counter()
         last["img"] = r.render()
-        return {"wall": r.stats["frame_seconds"], "kernel": r.stats.get("kernel_seconds")}
+        return {"wall": time.perf_counter() - t0, "kernel": r.stats.get("kernel_seconds")}
 
     return r, frame, last
 
@@ -527,7 +529,8 @@ def gridrt_renderer(config: dict, variant: str | None = None):
 def build_figures(r) -> dict:
     """What building a Renderer cost and made: grid_s, upload_s, grid (stats), device_bytes, ..."""
     return {"grid_s": r.stats["grid_seconds"], "upload_s": r.stats["upload_seconds"], "grid": r.stats["grid"],
-            "device_bytes": r.stats["device_bytes"], "kernels": r.stats.get("kernels"), "backend": r.backend}
+            "device_bytes": r.stats["device_bytes"], "kernels": r.stats.get("kernels"), "backend": r.backend,
+            "frozen": r.frozen}
 
 
 def render_frames(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
@@ -578,14 +581,18 @@ def mitsuba_image(config: dict) -> np.ndarray:
     return m["image"]
 
 
-def mitsuba_renderer(config: dict):
-    """A frame function timing Mitsuba's whitted render of the configuration (wall time only)."""
+def mitsuba_renderer(config: dict, frozen: bool = True):
+    """A frame function timing Mitsuba's whitted render of the configuration (wall time only).
+
+    frozen: replay a recording of the render (``Reference.render(frozen=True)``, checked on its
+    first call to give the traced image bit for bit), else trace it anew every frame.
+    """
     import drjit as dr
     m = mitsuba_reference(config)
 
     def frame():
         t0 = time.perf_counter()
-        img = m["ref"].render()  # a numpy copy: the frame is complete
+        img = m["ref"].render(frozen=frozen)  # a numpy copy: the frame is complete
         dr.sync_thread()
         m["image"] = img
         return {"wall": time.perf_counter() - t0, "kernel": None}
@@ -594,7 +601,11 @@ def mitsuba_renderer(config: dict):
 
 
 MITSUBA = "mitsuba"
-"""The contender name of Mitsuba's whitted integrator in a 'compare' configuration."""
+"""The contender name of Mitsuba's whitted integrator, frozen, in a 'compare' configuration."""
+MITSUBA_TRACED = "mitsuba-traced"
+"""The same render traced anew every frame."""
+MITSUBA_CONTENDERS = {MITSUBA: True, MITSUBA_TRACED: False}
+"""Contender name -> whether that Mitsuba render is frozen."""
 
 
 def compare_config(scene: str, contenders, backend: str, *, grid=None, width=None, height=None) -> dict:
@@ -616,8 +627,8 @@ def measure_compare(config: dict, protocol: Protocol) -> dict:
     renders, built, failed = {}, {}, {}
     for name in config["variant"].split("+"):
         try:
-            if name == MITSUBA:
-                built[name], renders[name] = mitsuba_renderer(config)
+            if name in MITSUBA_CONTENDERS:
+                built[name], renders[name] = mitsuba_renderer(config, MITSUBA_CONTENDERS[name])
             else:
                 built[name], renders[name], _ = gridrt_renderer(config, name)
         except (BackendError, ImportError) as e:  # e.g. no libLLVM for cpu-ii on a GPU machine
@@ -628,7 +639,8 @@ def measure_compare(config: dict, protocol: Protocol) -> dict:
     rays = config["width"] * config["height"] * config["spp"] ** 2
     for name, figs in timed.items():
         b = built[name]
-        figs.update({"convert_s": b["convert_s"], "mitsuba_variant": b["ref"].variant} if name == MITSUBA
+        figs.update({"convert_s": b["convert_s"], "mitsuba_variant": b["ref"].variant,
+                     "frozen": MITSUBA_CONTENDERS[name]} if name in MITSUBA_CONTENDERS
                     else build_figures(b), mrays=rays * figs["fps"] / 1e6)
     del built
     return {"contenders": timed, "failed": failed, "load_s": load_s, "rays": rays}

@@ -479,12 +479,19 @@ def _make_class():
 # ---------------------------------------------------------------------------------------------
 # rendering
 # ---------------------------------------------------------------------------------------------
+def _render_frame(mi_scene, integrator, spp: int):
+    # Everything the render reads is an argument, so that dr.freeze can record and replay it.
+    return mi.render(mi_scene, integrator=integrator, spp=spp, seed=0)
+
+
 class Reference:
     """A converted scene ready to render repeatedly (the conversion is paid once).
 
     ``Reference(scene, variant=None, spp=None, **integrator_props)``; ``render()`` -> (H, W, 3)
     float32 linear RGB. ``integrator_props`` override max_depth / ray_tree (default: the scene's)
-    and set shadows / output.
+    and set shadows / output. ``render(frozen=True)`` replays a ``dr.freeze`` recording of the
+    render, the integrator passed in as an input; its first call checks that the recorded image
+    equals the traced one bit for bit and raises otherwise.
     """
 
     def __init__(self, scene: Scene, variant: str | None = None, spp: int | None = None, **props):
@@ -497,12 +504,20 @@ class Reference:
         desc.update(props)
         self.integrator = mi.load_dict(desc)
         self.integrator.bind(scene, self.mi_scene)
+        self._frozen = None
 
-    def render(self) -> np.ndarray:
+    def render(self, frozen: bool = False) -> np.ndarray:
         if mi.variant() != self.variant:
             mi.set_variant(self.variant)
-        img = mi.render(self.mi_scene, integrator=self.integrator, spp=self.spp ** 2, seed=0)
-        return np.array(img, dtype=np.float32)[..., :3].copy()
+        first = frozen and self._frozen is None
+        if first:
+            self._frozen = dr.freeze(_render_frame)
+        fn = self._frozen if frozen else _render_frame
+        out = np.array(fn(self.mi_scene, self.integrator, self.spp ** 2), dtype=np.float32)[..., :3].copy()
+        if first and not np.array_equal(out, self.render()):
+            self._frozen = None
+            raise RuntimeError(f"Mitsuba's frozen render of {self.variant} differs from its traced one")
+        return out
 
 
 def render_whitted(scene: Scene, variant: str | None = None, spp: int | None = None, **props) -> np.ndarray:

@@ -38,7 +38,7 @@ from gridrt.intersectors import NAMES as INTERSECTORS
 
 from . import paper
 from .files import replacing
-from .measure import (MITSUBA, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
+from .measure import (MITSUBA, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
                       measure_compare, measure_frames, measure_hits, measure_quality, platform_name, platform_slug,
                       platforms, report_failures, run_jobs, scaled_size, scene_settings)
 
@@ -129,6 +129,10 @@ def quality_cfg(p: Profile, scene: str, variant: str, backend: str) -> dict:
     return frames_config(scene, variant, backend, width=w, height=h, kind="quality")
 
 
+RACE = ("gpu-ii", MITSUBA, MITSUBA_TRACED)
+"""The speed table's contenders, timed frame by frame in turn: gridrt, Mitsuba frozen and traced."""
+
+
 def compare_cfg(p: Profile, scene: str, contenders, backend: str, grid) -> dict:
     w, h = scaled_size(scene, p.scale)
     return compare_config(scene, contenders, backend, grid=grid, width=w, height=h)
@@ -198,7 +202,7 @@ def reference_jobs(p: Profile, backend: str, store: RunStore) -> list[Job]:
     for scene in p.quality_scenes:
         grid = scene_settings(scene)["grid"]
         jobs.append(Job(frames_cfg(p, scene, "gpu-ii", backend, grid), measure_frames, p.protocol))
-        jobs.append(Job(compare_cfg(p, scene, ("gpu-ii", MITSUBA), backend, speed_grid(p, scene, backend, store)),
+        jobs.append(Job(compare_cfg(p, scene, RACE, backend, speed_grid(p, scene, backend, store)),
                         measure_compare, p.protocol))
         jobs += [Job(hits_cfg(p, scene, i, backend), measure_hits, p.protocol) for i in p.intersectors]
         jobs += [Job(quality_cfg(p, scene, v, backend), measure_quality, p.protocol) for v in p.quality_variants]
@@ -589,23 +593,30 @@ def table_hits(p, store, plat, backend) -> Table:
 
 
 def table_speed(p, store, plat, backend) -> Table:
-    cols = ["scene", "size", "scene_grid", "gridrt_fps_scene_grid", "race_grid", "gridrt_fps", "mitsuba_fps",
-            "gridrt_over_mitsuba", "gridrt_mrays", "embree_mrays", "gridrt_over_embree"]
+    cols = ["scene", "size", "scene_grid", "gridrt_fps_scene_grid", "race_grid", "gridrt_fps", "gridrt_frozen",
+            "mitsuba_frozen_fps", "gridrt_over_mitsuba_frozen", "mitsuba_traced_fps", "gridrt_over_mitsuba_traced",
+            "gridrt_mrays", "embree_mrays", "gridrt_over_embree"]
     rows = []
     for s in p.quality_scenes:
         g0 = scene_settings(s)["grid"]
         g = speed_grid(p, s, backend, store)
-        race = _contenders(store, compare_cfg(p, s, ("gpu-ii", MITSUBA), backend, g))
+        f = store.figures(compare_cfg(p, s, RACE, backend, g)) or {"contenders": {}}
+        race = {n: c["fps"] for n, c in f["contenders"].items()}
+        gr = race.get("gpu-ii")
         h = store.figures(hits_cfg(p, s, "moller", backend)) if "moller" in p.intersectors else None
         w, ht = scaled_size(s, p.scale)
         rows.append([s, f"{w}x{ht}", grid_label(g0), _fps(store, frames_cfg(p, s, "gpu-ii", backend, g0)),
-                     grid_label(g), race.get("gpu-ii"), race.get(MITSUBA),
-                     _ratio(race.get("gpu-ii"), race.get(MITSUBA)),
+                     grid_label(g), gr, f["contenders"].get("gpu-ii", {}).get("frozen"),
+                     race.get(MITSUBA), _ratio(gr, race.get(MITSUBA)),
+                     race.get(MITSUBA_TRACED), _ratio(gr, race.get(MITSUBA_TRACED)),
                      h and h["mrays"], h and h["embree_mrays"], _ratio(h and h["mrays"], h and h["embree_mrays"])])
     notes = _header(p, plat, backend) + [
         "Whole frames: gridrt gpu-ii against Mitsuba 3's whitted integrator (harness/mitsuba_ref.py) on the same "
-        "scene, image size, spp and max_depth, timed frame by frame in turn (Mitsuba's wall time includes its film "
-        "development and the copy out), gridrt at race_grid: the best grid of our sweep where the scene has one, "
+        "scene, image size, spp and max_depth, the three timed frame by frame in turn, each frame until the image "
+        "is in a numpy array (Mitsuba's includes its sampler and film development). Mitsuba frozen: its render "
+        "recorded once with dr.freeze, the integrator an input, and replayed (its image checked to equal the "
+        "traced one bit for bit); traced: anew every frame. gridrt_frozen: whether gridrt's frames were frozen "
+        "(they are but for CUDA texture variants); compare like with like. gridrt at race_grid: the best grid of our sweep where the scene has one, "
         "else the scene file's. gridrt_fps_scene_grid: gpu-ii at the scene file's grid (the paper's best), "
         "measured on its own.",
         "Primary hits at the scene file's grid: gridrt's moller intersector (HitQuery.run, which traces its Dr.Jit "

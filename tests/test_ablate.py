@@ -64,6 +64,8 @@ def test_tiny_sweep_records_speed_and_accuracy(tiny):
     for r in rows:
         assert r["fps"] > 0 and r["wall_ms"] > 0 and r["fps_base"] > 0
         assert r["x_base"] == pytest.approx(r["fps"] / r["fps_base"])
+        assert r["fps_mitsuba"] > 0 and r["fps_mitsuba_traced"] > 0  # Mitsuba frozen and traced, in turn
+        assert r["x_mitsuba"] == pytest.approx(r["fps"] / r["fps_mitsuba"])
         assert 0 < r["ssim_ref"] <= 1 and 0 < r["ssim_mitsuba"] <= 1
         for k in ("hit_disagree", "tri_disagree", "acne", "acne_no_offset", "shadow_mismatch"):
             assert 0 <= r[k] <= 1, k

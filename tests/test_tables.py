@@ -108,7 +108,9 @@ def test_records_follow_the_protocol(results):
         assert {"cpu", "cores", "gpus", "drjit", "mitsuba"} <= set(rec["platform"])
         assert rec["key"] == measure.config_key(rec["config"]) and rec["date"]
     compares = {r["config"]["variant"]: r["figures"]["contenders"] for r in store.records("compare")}
-    assert set(compares) == {"gpu+gpu-ml+gpu-ii", "gpu-ii+mitsuba"}  # Table VIII, and the race with Mitsuba
+    assert set(compares) == {"gpu+gpu-ml+gpu-ii", "gpu-ii+mitsuba+mitsuba-traced"}  # Table VIII; the race with Mitsuba
+    race = compares["gpu-ii+mitsuba+mitsuba-traced"]
+    assert race["gpu-ii"]["frozen"] and race["mitsuba"]["frozen"] and not race["mitsuba-traced"]["frozen"]
     for contenders in compares.values():
         for f in contenders.values():
             assert f["fps"] == pytest.approx(1.0 / f["wall_s"]["median"]) and f["frames"] >= 1

@@ -1,0 +1,33 @@
+"""``python -m harness bench``: Mitsuba frozen beside traced, like for like with gridrt's frames."""
+import numpy as np
+import pytest
+
+from harness import bench
+from harness import mitsuba_ref as mr
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return bench.scaled_scene("Pri_I", 0.1)
+
+
+def test_frozen_mitsuba_render_replays_the_traced_image_bit_for_bit(scene):
+    ref = mr.Reference(scene, variant="llvm_ad_rgb")
+    traced = ref.render()
+    first, again = ref.render(frozen=True), ref.render(frozen=True)
+    assert ref._frozen.n_recordings == 1  # recorded once, then replayed
+    assert np.array_equal(first, traced) and np.array_equal(again, traced)
+
+
+def test_mitsuba_casting_alone_gives_the_render(scene):
+    ref = mr.Reference(scene, variant="llvm_ad_rgb")
+    assert np.array_equal(bench.mitsuba_cast(ref)(), ref.render())
+
+
+def test_bench_times_every_contender_in_one_run(scene):
+    row = bench.frames(scene, "llvm", "cpu-ii", frames=1, warmup=1)
+    assert row["gridrt_frozen"]
+    for k in ("gridrt_frame_s", "mitsuba_frozen_s", "mitsuba_traced_s", "mitsuba_cast_s"):
+        assert row[k] > 0, k
+    assert row["mitsuba_cast_max_abs"] == 0.0
+    assert row["psnr_srgb_vs_mitsuba"] > 40
