@@ -10,6 +10,7 @@ COMMANDS = {
     "stability": "harness.stability",  # numerical stress report
     "bench": "harness.bench",          # speed against Mitsuba on identical work
     "backends": "harness.backends",    # CUDA images against LLVM images of the same variant
+    "report": "harness.report",        # one static HTML page of the stored results
 }
 
 

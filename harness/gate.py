@@ -139,7 +139,8 @@ def keep_failure(scene: str, variant: str, gridrt_img, mitsuba_img, result: Gate
                  root: str = "results/gate-failures") -> dict[str, str]:
     """Write both images, the error map and the figures under ``root/<scene>-<variant>/``.
 
-    Files: gridrt.{png,exr}, mitsuba.{png,exr}, error.png (``metrics.error_map``), gate.json.
+    Files: gridrt.{png,exr}, mitsuba.{png,exr}, error.png (``metrics.error_map``), gate.json, and
+    ``root/index.html``, the report page of every failure kept there (``harness.report``).
     Without OpenImageIO the images are saved as .npy instead. Returns {what: path}.
     """
     out = os.path.join(root, f"{_safe(scene)}-{_safe(variant)}")
@@ -163,4 +164,6 @@ def keep_failure(scene: str, variant: str, gridrt_img, mitsuba_img, result: Gate
         from harness.files import replacing
         with replacing(paths["figures"]) as fh:
             json.dump({"scene": scene, "variant": variant, **result.as_dict()}, fh, indent=2)
+        from .report import gate_failures_page
+        paths["page"] = gate_failures_page(root)
     return paths

@@ -149,12 +149,26 @@ def _version(dist: str) -> str | None:
 
 
 @functools.lru_cache(maxsize=1)
+def commit() -> str | None:
+    """The git commit of this checkout (short hash, '+' when the tree has changes); None outside git."""
+    try:
+        run = functools.partial(subprocess.run, cwd=REPO, capture_output=True, text=True, timeout=20)
+        head = run(["git", "rev-parse", "--short=10", "HEAD"])
+        if head.returncode != 0:
+            return None
+        dirty = run(["git", "status", "--porcelain", "--untracked-files=no"]).stdout.strip()
+        return head.stdout.strip() + ("+" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+@functools.lru_cache(maxsize=1)
 def platform_info() -> dict:
-    """What a run ran on: CPU model and cores, GPUs (name, driver), library versions, OS."""
+    """What a run ran on: CPU model and cores, GPUs (name, driver), library versions, OS, commit."""
     return {"cpu": _cpu_model(), "cores": os.cpu_count(), "machine": _platform.machine(),
             "gpus": _gpus(), "os": f"{_platform.system()} {_platform.release()}",
             "python": _platform.python_version(), "drjit": _version("drjit"), "mitsuba": _version("mitsuba"),
-            "embreex": _version("embreex")}
+            "embreex": _version("embreex"), "commit": commit()}
 
 
 def _slugify(text: str) -> str:

@@ -5,8 +5,11 @@ Perceptual figures (SSIM, PSNR on sRGB, off-pixel fraction, error maps) are comp
 sRGB-encoded image clamped to [0, 1], i.e. on what a display shows; ``psnr_linear`` compares the
 radiometric values directly.
 
-OpenImageIO is imported only by ``write_image``/``read_image`` (machines without it can still
-compute metrics).
+FLIP (``flip``, ``mean_flip``) is NVIDIA's LDR-FLIP (Andersson et al. 2020) as OpenImageIO's
+``ImageBufAlgo.FLIP_diff`` computes it, on the linear image clamped to [0, 1] (what a display
+shows, as for SSIM), viewed at OpenImageIO's default 67 pixels per degree. OpenImageIO is imported
+only by ``flip``, ``write_image`` and ``read_image``: machines without it still compute the other
+figures (``compare`` then gives ``mean_flip`` None).
 """
 from __future__ import annotations
 
@@ -89,11 +92,42 @@ def error_map(a, b, gain: float = 8.0) -> np.ndarray:
     return np.round(rgb * 255).astype(np.uint8)
 
 
+def flip(a, b) -> np.ndarray:
+    """LDR-FLIP error of ``a`` (test) against ``b`` (reference): (H, W) float32 in [0, 1], 0 = equal.
+
+    Needs OpenImageIO 3.2 or later (``ImageBufAlgo.FLIP_diff``); raises ImportError without it.
+    """
+    import OpenImageIO as oiio
+    a, b = _pair(a, b)
+    if not hasattr(oiio.ImageBufAlgo, "FLIP_diff"):
+        raise ImportError(f"OpenImageIO {oiio.__version__} has no ImageBufAlgo.FLIP_diff (3.2 or later has)")
+    ref, test = (oiio.ImageBuf(np.ascontiguousarray(np.clip(np.nan_to_num(x), 0.0, 1.0), np.float32)) for x in (b, a))
+    out = oiio.ImageBufAlgo.FLIP_diff(ref, test, hdr=0)
+    if out.has_error:
+        raise ValueError(f"FLIP_diff: {out.geterror()}")
+    return np.asarray(out.get_pixels(oiio.FLOAT)).reshape(a.shape[:2])
+
+
+def mean_flip(a, b) -> float | None:
+    """Mean of ``flip(a, b)`` over the image; None where OpenImageIO cannot compute FLIP."""
+    try:
+        return float(np.mean(flip(a, b), dtype=np.float64))
+    except ImportError:
+        return None
+
+
+def flip_heatmap(error: np.ndarray) -> np.ndarray:
+    """A FLIP error map (H, W) in [0, 1] as NVIDIA's tool shows it: (H, W, 3) uint8 in magma."""
+    from matplotlib import colormaps
+    rgb = colormaps["magma"](np.clip(np.asarray(error, np.float64), 0.0, 1.0))[..., :3]
+    return np.round(rgb * 255).astype(np.uint8)
+
+
 def compare(a, b) -> dict:
     """All figures of ``a`` (test) against ``b`` (reference).
 
     Keys: ssim, psnr_srgb, psnr_linear (peak = max of b), off_pixels (fraction, tol 1/255 on sRGB),
-    max_abs (linear), mean_abs (linear).
+    mean_flip (``mean_flip``; None without OpenImageIO), max_abs (linear), mean_abs (linear).
     """
     a, b = _pair(a, b)
     diff = np.abs(a.astype(np.float64) - b.astype(np.float64))
@@ -102,6 +136,7 @@ def compare(a, b) -> dict:
         "psnr_srgb": psnr_srgb(a, b),
         "psnr_linear": psnr_linear(a, b),
         "off_pixels": off_pixel_fraction(a, b),
+        "mean_flip": mean_flip(a, b),
         "max_abs": float(diff.max()),
         "mean_abs": float(diff.mean()),
     }

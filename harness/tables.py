@@ -552,21 +552,24 @@ def table_best_grid(p, store, plat, backend) -> Table:
 
 
 def table_quality(p, store, plat, backend) -> Table:
-    cols = ["scene", "variant", "backend", "grid", "size", "ssim", "psnr_srgb", "psnr_linear", "off_pixels", "fps"]
+    cols = ["scene", "variant", "backend", "grid", "size", "ssim", "psnr_srgb", "psnr_linear", "mean_flip", "off_pixels",
+            "fps"]
     rows = []
     for s in p.quality_scenes:
         for v in p.quality_variants:
             cfg = quality_cfg(p, s, v, backend)
             f = store.figures(cfg)
             rows.append([s, v, cfg["backend"], grid_label(cfg["grid"]), f"{cfg['width']}x{cfg['height']}",
-                         *(None,) * 5] if f is None else
+                         *(None,) * 6] if f is None else
                         [s, v, cfg["backend"], grid_label(cfg["grid"]), f"{cfg['width']}x{cfg['height']}",
-                         f["ssim"], f["psnr_srgb"], f["psnr_linear"], f["off_pixels"], f["fps"]])
+                         f["ssim"], f["psnr_srgb"], f["psnr_linear"], f.get("mean_flip"), f["off_pixels"], f["fps"]])
     notes = _header(p, plat, backend) + [
         "gridrt's image against Mitsuba 3's render of the same scene with the whitted integrator of "
         "harness/mitsuba_ref.py (same camera, spp and max_depth), at the scene's own grid. SSIM and PSNR "
         "(sRGB, peak 1) on the sRGB-encoded images clamped to [0, 1]; psnr_linear on radiance (peak = the "
-        "reference's maximum); off_pixels: fraction of pixels off by more than 1/255 in some channel.",
+        "reference's maximum); mean_flip: NVIDIA's LDR-FLIP averaged over the image (harness.metrics.mean_flip; "
+        "— in records made before it was measured or where OpenImageIO is missing); off_pixels: fraction of "
+        "pixels off by more than 1/255 in some channel.",
         "The paper reports no image quality; this table is ours."]
     return Table(f"quality.{plat_key(store.slug, backend)}",
                  f"Image quality against Mitsuba — ours on {plat} ({backend})", cols, rows, notes)

@@ -4,10 +4,12 @@
                                [--width W] [--out DIR]
 
 For every scene x variant it prints SSIM, PSNR on sRGB, PSNR linear (peak = the reference's
-maximum), the off-pixel fraction (sRGB, 1/255), the primary-hit agreement with Mitsuba's ``aov``
-and the gate's verdict, and writes under ``results/validation/<backend>/<scene>/``:
-``mitsuba.{png,exr}``, ``<variant>.{png,exr}``, ``<variant>-error.png`` and ``summary.json`` /
-``summary.csv`` for the whole run. The exit status is 1 when any case fails the gate.
+maximum), mean FLIP (``harness.metrics.mean_flip``), the off-pixel fraction (sRGB, 1/255), the
+primary-hit agreement with Mitsuba's ``aov`` and the gate's verdict, and writes under
+``results/validation/<backend>/<scene>/``: ``mitsuba.{png,exr}``, ``<variant>.{png,exr}``,
+``<variant>-error.png`` (absolute difference, ``metrics.error_map``), ``<variant>-flip.png`` (the
+FLIP map in magma) and ``summary.json`` / ``summary.csv`` for the whole run (``python -m harness
+report`` makes a page of them). The exit status is 1 when any case fails the gate.
 """
 from __future__ import annotations
 
@@ -59,20 +61,21 @@ def _fmt(x, digits: int) -> str:
     return f"{x:.{digits}f}"
 
 
-COLUMNS = ("scene", "variant", "ssim", "psnr_srgb", "psnr_linear", "off_pixels", "hit_agreement", "gate")
+COLUMNS = ("scene", "variant", "ssim", "psnr_srgb", "psnr_linear", "mean_flip", "off_pixels", "hit_agreement",
+           "gate")
 
 
 def _row(r: dict) -> str:
     if "error" in r:
         return f"{r['scene']:<24} {r['variant']:<11} ERROR {r['error']}"
     f = r["figures"]
-    hits = f.get("hit_agreement")
+    hits, flip = f.get("hit_agreement"), f.get("mean_flip")
     return (f"{r['scene']:<24} {r['variant']:<11} {_fmt(f['ssim'], 6):>9} {_fmt(f['psnr_srgb'], 2):>9} "
-            f"{_fmt(f['psnr_linear'], 2):>9} {100 * f['off_pixels']:>8.3f}% "
+            f"{_fmt(f['psnr_linear'], 2):>9} {'-' if flip is None else f'{flip:.5f}':>8} {100 * f['off_pixels']:>8.3f}% "
             f"{'-' if hits is None else f'{100 * hits:.3f}%':>9}  {'PASS' if r['passed'] else 'FAIL'}")
 
 
-HEADER = (f"{'scene':<24} {'variant':<11} {'SSIM':>9} {'PSNR sRGB':>9} {'PSNR lin':>9} {'off px':>9} "
+HEADER = (f"{'scene':<24} {'variant':<11} {'SSIM':>9} {'PSNR sRGB':>9} {'PSNR lin':>9} {'FLIP':>8} {'off px':>9} "
           f"{'hits':>9}  gate")
 
 
@@ -166,6 +169,8 @@ def main(argv=None) -> int:
             res = gate.check(img, ref, hits, aov, variant=v)
             save(os.path.join(scene_dir, v), img)
             save(os.path.join(scene_dir, f"{v}-error"), metrics.error_map(img, ref), exr=False)
+            if have_oiio:
+                save(os.path.join(scene_dir, f"{v}-flip"), metrics.flip_heatmap(metrics.flip(img, ref)), exr=False)
             results.append({"scene": name, "variant": v, "width": scene.camera.width,
                             "height": scene.camera.height, "seconds": time.perf_counter() - t0, **res.as_dict()})
             table.append(_row(results[-1]))
@@ -178,14 +183,16 @@ def main(argv=None) -> int:
           f"({time.perf_counter() - t_start:.0f} s); images in {out_root}")
     os.makedirs(out_root, exist_ok=True)
     from harness.files import replacing
+    from harness.measure import platform_info
     with replacing(os.path.join(out_root, "summary.json")) as fh:
-        json.dump({"backend": backend, "mitsuba_variant": mr.VARIANTS[backend], "results": results}, fh, indent=2)
+        json.dump({"backend": backend, "mitsuba_variant": mr.VARIANTS[backend], "platform": platform_info(),
+                   "results": results}, fh, indent=2)
     with replacing(os.path.join(out_root, "summary.csv"), newline="") as fh:
         wr = csv.writer(fh)
         wr.writerow(COLUMNS + ("reasons",))
         for r in results:
             f = r.get("figures", {})
-            wr.writerow([r["scene"], r["variant"]] + [f.get(k, "") for k in COLUMNS[2:7]]
+            wr.writerow([r["scene"], r["variant"]] + [f.get(k, "") for k in COLUMNS[2:-1]]
                         + ["PASS" if r["passed"] else "FAIL", "; ".join(r.get("reasons", [r.get("error", "")]))])
     return 1 if failed else 0
 

@@ -92,3 +92,38 @@ def test_round_trip_png_and_exr(tmp_path):
     # a uint8 error map is written as is
     m = M.error_map(a, np.zeros_like(a))
     assert np.array_equal(M.read_image(M.write_image(str(tmp_path / "e.png"), m)), m)
+
+
+# ---------------------------------------------------------------------------------------------
+# FLIP
+# ---------------------------------------------------------------------------------------------
+def test_flip_is_zero_on_identical_images_and_grows_with_the_error():
+    a = _img(3)
+    assert M.mean_flip(a, a) == 0.0 and not M.flip(a, a).any()
+    small, large = a.copy(), a.copy()
+    small[:, :8] *= 0.9
+    large[:, :8] *= 0.3
+    f_small, f_large = M.flip(small, a), M.flip(large, a)
+    assert f_small.shape == a.shape[:2] and f_small.dtype == np.float32
+    assert 0 < f_small.mean() < f_large.mean() <= 1.0
+    assert f_large[:, :6].mean() > 10 * f_large[:, 16:].mean()  # the error map is where the error is
+    assert M.compare(large, a)["mean_flip"] == pytest.approx(float(f_large.mean()), rel=1e-6)
+
+
+def test_flip_is_nvidias():
+    # OpenImageIO's FLIP_diff against NVIDIA's own implementation (flip-evaluator), LDR, linear input
+    flip_evaluator = pytest.importorskip("flip_evaluator")
+    rng = np.random.default_rng(5)
+    ref = rng.uniform(0, 1, (48, 64, 3)).astype(np.float32)
+    test = np.clip(ref + rng.normal(0, 0.1, ref.shape), 0, 1).astype(np.float32)
+    test[5:20, 5:20] = 0
+    theirs, mean, _ = flip_evaluator.evaluate(ref, test, "LDR", inputsRGB=False, applyMagma=False)
+    ours = M.flip(test, ref)
+    assert np.max(np.abs(ours - np.squeeze(theirs))) < 1e-4
+    assert M.mean_flip(test, ref) == pytest.approx(mean, abs=1e-5)
+
+
+def test_flip_heatmap_is_magma():
+    rgb = M.flip_heatmap(np.array([[0.0, 0.5, 1.0]]))
+    assert rgb.shape == (1, 3, 3) and rgb.dtype == np.uint8
+    assert rgb[0, 0].max() < 10 and tuple(rgb[0, 2]) == (252, 253, 191)  # magma's black and pale yellow ends

@@ -90,6 +90,7 @@ def test_ours_where_measured_and_blank_elsewhere(results, tag):
     quality = _csv(results, f"quality.{tag}")
     assert [(q["scene"], q["variant"]) for q in quality] == [("Pri_I", "gpu-ii")]
     assert 0.9 < float(quality[0]["ssim"]) <= 1.0
+    assert 0.0 <= float(quality[0]["mean_flip"]) < 0.05  # FLIP measured beside SSIM
     hits = _csv(results, f"hits.{tag}")
     assert float(hits[0]["hit_agree"]) > 0.99
 
