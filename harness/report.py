@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import datetime
 import glob
 import html
@@ -499,10 +498,8 @@ def platform_section(p, plats: list[Platform], sets: list[ValidationSet]) -> str
     sizes = sorted({c.size for s in sets for c in s.cases if c.size})
     return ('<section id="platform"><h2>Platform and protocol</h2>'
             f"<p>{_md_inline(p.describe())}</p><p>{_md_inline(proto)}</p>"
-            "<p>Timing tables: fps = 1 / median wall time of a frame, launch to synchronised image; kernel time: "
-            "the sum of the frame's <code>dr.kernel_history</code>. Contenders whose ratio matters are timed frame "
-            "by frame in turn.</p>"
-            f"<p>Validation image sizes: {esc(', '.join(sizes) or 'not recorded')}.</p>"
+            f"<p>Validation image sizes: {esc(', '.join(sizes) or 'not recorded')}; runs: "
+            + "; ".join(f"<code>{esc(s.key)}</code> {esc(s.label)}" for s in sets) + ".</p>"
             f'<table class="data"><thead><tr><th>records</th><th>backend</th><th>machine</th></tr></thead>'
             f"<tbody>{rows}</tbody></table></section>")
 
