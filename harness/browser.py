@@ -66,8 +66,8 @@ class Browser:
 
         self._proc = subprocess.Popen(
             [find_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--remote-debugging-pipe",
-             "--no-first-run", "--no-default-browser-check", "--disable-extensions", "--mute-audio",
-             f"--user-data-dir={self._profile}", f"--window-size={width},{height}", "about:blank"],
+             "--disable-dev-shm-usage", "--no-first-run", "--no-default-browser-check", "--disable-extensions",
+             "--mute-audio", f"--user-data-dir={self._profile}", f"--window-size={width},{height}", "about:blank"],
             preexec_fn=wire, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL)
         os.close(to_browser)
