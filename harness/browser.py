@@ -103,8 +103,10 @@ class Browser:
         msg = {"id": self._id, "method": method, "params": params or {}}
         if session:
             msg["sessionId"] = session
+        data = memoryview(json.dumps(msg).encode() + b"\0")
         try:
-            os.write(self._write, json.dumps(msg).encode() + b"\0")
+            while data:
+                data = data[os.write(self._write, data):]
         except BrokenPipeError:
             raise BrowserError(f"Chromium exited (status {self._proc.poll()}) before {method}") from None
         return self._id
