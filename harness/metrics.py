@@ -6,10 +6,10 @@ sRGB-encoded image clamped to [0, 1], i.e. on what a display shows; ``psnr_linea
 radiometric values directly.
 
 FLIP (``flip``, ``mean_flip``) is NVIDIA's LDR-FLIP (Andersson et al. 2020) as OpenImageIO's
-``ImageBufAlgo.FLIP_diff`` computes it, on the linear image clamped to [0, 1] (what a display
-shows, as for SSIM), viewed at OpenImageIO's default 67 pixels per degree. OpenImageIO is imported
-only by ``flip``, ``write_image`` and ``read_image``: machines without it still compute the other
-figures (``compare`` then gives ``mean_flip`` None).
+``ImageBufAlgo.FLIP_diff`` computes it (or NVIDIA's ``flip_evaluator`` where OpenImageIO is
+missing), on the linear image clamped to [0, 1] (what a display shows, as for SSIM), viewed at 67
+pixels per degree. OpenImageIO is imported only by ``flip``, ``write_image`` and ``read_image``:
+machines with neither still compute the other figures (``compare`` then gives ``mean_flip`` None).
 """
 from __future__ import annotations
 
@@ -95,21 +95,31 @@ def error_map(a, b, gain: float = 8.0) -> np.ndarray:
 def flip(a, b) -> np.ndarray:
     """LDR-FLIP error of ``a`` (test) against ``b`` (reference): (H, W) float32 in [0, 1], 0 = equal.
 
-    Needs OpenImageIO 3.2 or later (``ImageBufAlgo.FLIP_diff``); raises ImportError without it.
+    Computed by OpenImageIO 3.2+ (``ImageBufAlgo.FLIP_diff``), else by NVIDIA's ``flip_evaluator``
+    (the two agree to 1e-4 per pixel: tests/test_metrics.py); raises ImportError without either.
     """
-    import OpenImageIO as oiio
     a, b = _pair(a, b)
-    if not hasattr(oiio.ImageBufAlgo, "FLIP_diff"):
-        raise ImportError(f"OpenImageIO {oiio.__version__} has no ImageBufAlgo.FLIP_diff (3.2 or later has)")
-    ref, test = (oiio.ImageBuf(np.ascontiguousarray(np.clip(np.nan_to_num(x), 0.0, 1.0), np.float32)) for x in (b, a))
-    out = oiio.ImageBufAlgo.FLIP_diff(ref, test, hdr=0)
-    if out.has_error:
-        raise ValueError(f"FLIP_diff: {out.geterror()}")
-    return np.asarray(out.get_pixels(oiio.FLOAT)).reshape(a.shape[:2])
+    ref, test = (np.ascontiguousarray(np.clip(np.nan_to_num(x), 0.0, 1.0), np.float32) for x in (b, a))
+    try:
+        import OpenImageIO as oiio
+    except ImportError:
+        oiio = None
+    if oiio is not None and hasattr(oiio.ImageBufAlgo, "FLIP_diff"):
+        out = oiio.ImageBufAlgo.FLIP_diff(oiio.ImageBuf(ref), oiio.ImageBuf(test), hdr=0)
+        if out.has_error:
+            raise ValueError(f"FLIP_diff: {out.geterror()}")
+        return np.asarray(out.get_pixels(oiio.FLOAT)).reshape(a.shape[:2])
+    try:
+        import flip_evaluator
+    except ImportError:
+        raise ImportError("FLIP needs OpenImageIO 3.2 or later (ImageBufAlgo.FLIP_diff) or the flip-evaluator "
+                          "package") from None
+    err, _, _ = flip_evaluator.evaluate(ref, test, "LDR", inputsRGB=False, applyMagma=False, computeMeanError=False)
+    return np.asarray(err, np.float32).reshape(a.shape[:2])
 
 
 def mean_flip(a, b) -> float | None:
-    """Mean of ``flip(a, b)`` over the image; None where OpenImageIO cannot compute FLIP."""
+    """Mean of ``flip(a, b)`` over the image; None where neither OpenImageIO nor flip_evaluator is."""
     try:
         return float(np.mean(flip(a, b), dtype=np.float64))
     except ImportError:
@@ -127,7 +137,7 @@ def compare(a, b) -> dict:
     """All figures of ``a`` (test) against ``b`` (reference).
 
     Keys: ssim, psnr_srgb, psnr_linear (peak = max of b), off_pixels (fraction, tol 1/255 on sRGB),
-    mean_flip (``mean_flip``; None without OpenImageIO), max_abs (linear), mean_abs (linear).
+    mean_flip (``mean_flip``; None where FLIP cannot be computed), max_abs (linear), mean_abs (linear).
     """
     a, b = _pair(a, b)
     diff = np.abs(a.astype(np.float64) - b.astype(np.float64))

@@ -127,3 +127,16 @@ def test_flip_heatmap_is_magma():
     rgb = M.flip_heatmap(np.array([[0.0, 0.5, 1.0]]))
     assert rgb.shape == (1, 3, 3) and rgb.dtype == np.uint8
     assert rgb[0, 0].max() < 10 and tuple(rgb[0, 2]) == (252, 253, 191)  # magma's black and pale yellow ends
+
+
+def test_flip_without_openimageio_uses_nvidias(monkeypatch):
+    pytest.importorskip("flip_evaluator")
+    a, b = _img(7), _img(8)
+    with_oiio = M.flip(a, b)
+    import sys
+    monkeypatch.setitem(sys.modules, "OpenImageIO", None)  # import fails, as on a machine without it
+    assert np.max(np.abs(M.flip(a, b) - with_oiio)) < 1e-4
+    monkeypatch.setitem(sys.modules, "flip_evaluator", None)
+    assert M.mean_flip(a, b) is None and M.compare(a, b)["mean_flip"] is None
+    with pytest.raises(ImportError, match="flip-evaluator"):
+        M.flip(a, b)
