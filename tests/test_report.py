@@ -161,3 +161,13 @@ def test_report_command_rejects_bad_arguments(tmp_path, capsys):
     assert e.value.code == 2 and "--results" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         report.main(["--thumb-width", "0"])
+
+
+def test_without_chromium_the_error_says_what_to_install(monkeypatch, tmp_path):
+    monkeypatch.delenv("GRIDRT_CHROMIUM", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(ChromiumMissing, match="apt-get install chromium"):
+        find_chromium()
+    monkeypatch.setenv("GRIDRT_CHROMIUM", str(tmp_path / "nothing"))
+    with pytest.raises(ChromiumMissing, match="GRIDRT_CHROMIUM"):
+        find_chromium()
