@@ -150,16 +150,17 @@ def _version(dist: str) -> str | None:
 
 @functools.lru_cache(maxsize=1)
 def commit() -> str | None:
-    """The git commit of this checkout (short hash, '+' when the tree has changes); None outside git."""
+    """The git commit of this checkout (short hash, '+' when the tree has changes); outside git (a copy
+    of the tree on another machine) $GRIDRT_COMMIT, else None."""
     try:
         run = functools.partial(subprocess.run, cwd=REPO, capture_output=True, text=True, timeout=20)
         head = run(["git", "rev-parse", "--short=10", "HEAD"])
         if head.returncode != 0:
-            return None
+            return os.environ.get("GRIDRT_COMMIT") or None
         dirty = run(["git", "status", "--porcelain", "--untracked-files=no"]).stdout.strip()
         return head.stdout.strip() + ("+" if dirty else "")
     except (OSError, subprocess.SubprocessError):
-        return None
+        return os.environ.get("GRIDRT_COMMIT") or None
 
 
 @functools.lru_cache(maxsize=1)

@@ -103,9 +103,13 @@ def test_report_in_a_browser(built):
     assert seen.images >= 16 + 2 + 1
     for p in (shot, row):
         assert metrics.read_image(p).shape[1] > 100
+    with open(path) as f:
+        text = f.read()
     for section in ("validation", "tables", "plots", "stability", "platform"):
-        with open(path) as f:
-            assert f'<section id="{section}">' in f.read()
+        assert f'<section id="{section}">' in text
+    # each platform's tables name its CPU, its card (none here) and the commit of its records
+    assert "AMD EPYC, 2 cores — LLVM" in text and "card: none (Dr.Jit LLVM backend)" in text and "commit: " in text
+    assert "Table VII: fps of RT(GPU-ii) over grid size" in text and "paper_1x1x1" in text
 
 
 def test_report_filters_and_sorts(built):
@@ -171,3 +175,15 @@ def test_without_chromium_the_error_says_what_to_install(monkeypatch, tmp_path):
     monkeypatch.setenv("GRIDRT_CHROMIUM", str(tmp_path / "nothing"))
     with pytest.raises(ChromiumMissing, match="GRIDRT_CHROMIUM"):
         find_chromium()
+
+
+def test_records_name_their_commit(monkeypatch):
+    from harness import measure
+    here = measure.commit.__wrapped__()
+    assert here and len(here.rstrip("+")) == 10  # this checkout is a git tree
+    monkeypatch.setattr(measure, "REPO", "/")  # a copy of the tree without .git, as on the GPU machine
+    monkeypatch.setenv("GRIDRT_COMMIT", "0123456789")
+    assert measure.commit.__wrapped__() == "0123456789"
+    monkeypatch.delenv("GRIDRT_COMMIT")
+    assert measure.commit.__wrapped__() is None
+    assert "commit" in measure.platform_info()

@@ -2,7 +2,8 @@
 # Every GPU measurement of the project in one call (the GPU machine is lent briefly):
 #   source .whl/install.sh .whl && bash tools/gpu_session.sh "$OUT"
 # (build .whl with `shared/gpu/wheelhouse.sh .whl flip-evaluator==1.7` and validate and tables record
-# mean FLIP too: the GPU machine has no OpenImageIO)
+# mean FLIP too: the GPU machine has no OpenImageIO; set GRIDRT_COMMIT=<hash of the tree sent> and every
+# record names the commit it was measured at: the copy there has no .git)
 # Everything lands in OUT/gpu.tar.gz (the device tool returns few files): logs, raw JSON and
 # results/ as the harness wrote it there. GPU_ONLY names the steps to run (default: all but tables;
 # add `tables` to measure them with the time left, or give them a call of their own:
