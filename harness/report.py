@@ -1,8 +1,10 @@
 """``python -m harness report``: one static HTML page of everything the harness stored.
 
-    python -m harness report [--results DIR] [--out DIR] [--profile default] [--thumb-width W]
+    python -m harness report [--results DIR] [--out DIR] [--profile default] [--thumb-width W] [--no-check]
 
-writes ``DIR/report/index.html`` (default ``results/report/``), a page opened from disk: no
+writes ``DIR/report/index.html`` (default ``results/report/``), then opens it in headless Chromium
+(``check_page``: every image loads, no script fails, the counters agree with the rows) and saves
+``screenshot.png`` and ``row.png`` beside it (exit status 1 on a problem). The page is opened from disk: no
 server, no framework, nothing fetched from the network (one inline style sheet and one inline
 script). Its sections:
 
@@ -214,7 +216,7 @@ def _flip_png(test_exr: str, ref_exr: str, out: str) -> None:
     try:
         a, b = metrics.read_image(test_exr)[..., :3], metrics.read_image(ref_exr)[..., :3]
         metrics.write_image(out, metrics.flip_heatmap(metrics.flip(a, b)))
-    except (ImportError, OSError):  # no OpenImageIO or no EXR kept: the row shows no FLIP map
+    except (ImportError, OSError, ValueError):  # no OpenImageIO, no EXR kept, or unequal sizes: no FLIP map
         pass
 
 
