@@ -22,17 +22,25 @@ def grid_arg(text: str):
     return vals[0] if len(vals) == 1 else tuple(vals)
 
 
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+def int_at_least(low: int):
+    """argparse type: an integer >= ``low``."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < low:
+            what = "a positive integer" if low == 1 else f"an integer >= {low}"
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+    parse.__name__ = f"integer >= {low}"  # argparse names the type in some messages
+    return parse
 
 
-class _Parser(argparse.ArgumentParser):
+positive_int = int_at_least(1)
+
+
+class Parser(argparse.ArgumentParser):
     """argparse with one-line errors: the message and where to find the usage, exit status 2."""
 
     def error(self, message):
@@ -40,7 +48,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="gridrt", description="Uniform-grid Whitted ray tracer (Cioli et al. 2011) in Dr.Jit")
+    p = Parser(prog="gridrt", description="Uniform-grid Whitted ray tracer (Cioli et al. 2011) in Dr.Jit")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene file to PNG (sRGB) or EXR (linear)")
     r.add_argument("scene", help="scene file (.toml)")
@@ -48,10 +56,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--variant", default="gpu-ii", choices=variants.NAMES)
     r.add_argument("--backend", choices=("cuda", "llvm"))
     r.add_argument("--grid", type=grid_arg, help="'auto', N or NX,NY,NZ (default: the scene's)")
-    r.add_argument("--spp", type=_positive, help="n: n x n samples per pixel (default: the scene's)")
-    r.add_argument("--width", type=_positive)
-    r.add_argument("--height", type=_positive)
-    r.add_argument("--frames", type=_positive, default=1, help="render this many frames and report the median")
+    r.add_argument("--spp", type=positive_int, help="n: n x n samples per pixel (default: the scene's)")
+    r.add_argument("--width", type=positive_int)
+    r.add_argument("--height", type=positive_int)
+    r.add_argument("--frames", type=positive_int, default=1, help="render this many frames and report the median")
     i = sub.add_parser("info", help="print a scene's row of the paper's Tables II-IV and its grid's stats")
     i.add_argument("scenes", nargs="+", help="scene files (.toml)")
     i.add_argument("--grid", type=grid_arg, help="grid spec (default: the scene's)")

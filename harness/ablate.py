@@ -53,6 +53,7 @@ import time
 
 import numpy as np
 
+from harness import flags
 from harness.files import replacing
 
 from .measure import (MITSUBA, MITSUBA_CONTENDERS, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, build_figures,
@@ -496,22 +497,23 @@ def _grid_arg(text: str):
 
 def _parser() -> argparse.ArgumentParser:
     from gridrt import variants
-    ap = argparse.ArgumentParser(prog="python -m harness ablate", description=__doc__.split("\n")[0])
-    ap.add_argument("--scene", nargs="+", default=list(DEFAULT_SCENES))
+    ap = flags.Parser(prog="python -m harness ablate", description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", nargs="+", type=flags.scene, default=list(DEFAULT_SCENES))
     ap.add_argument("--grid", nargs="+", type=_grid_arg, help="grid sizes n or 'auto' (default: per scene, "
                     "cbrt(N) times 1/2, 1, 2, 3, the scene file's grid, and auto)")
     ap.add_argument("--variant", nargs="+", choices=variants.NAMES,
                     help=f"default: {' '.join(VARIANTS)} (and cpu-ii on LLVM)")
-    ap.add_argument("--max-depth", nargs="+", type=int, help=f"default: {' '.join(map(str, DEPTHS))}")
-    ap.add_argument("--spp", nargs="+", type=int, help=f"samples per pixel axis (default: {' '.join(map(str, SPPS))})")
+    ap.add_argument("--max-depth", nargs="+", type=flags.count, help=f"default: {' '.join(map(str, DEPTHS))}")
+    ap.add_argument("--spp", nargs="+", type=flags.positive_int, help=f"samples per pixel axis (default: {' '.join(map(str, SPPS))})")
     ap.add_argument("--mode", choices=("axes", "grid"), default="axes",
                     help="axes: one knob at a time around the baseline; grid: every combination")
-    ap.add_argument("--scale", type=int, default=2, help="images at 1/scale of the scene's size (default 2)")
-    ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--scale", type=flags.positive_int, default=2,
+                    help="images at 1/scale of the scene's size (default 2)")
+    ap.add_argument("--warmup", type=flags.positive_int, default=2, help="untimed frames (at least 1: it compiles)")
+    ap.add_argument("--frames", type=flags.positive_int, default=5, help="timed frames")
     ap.add_argument("--backend", choices=("llvm", "cuda"))
     ap.add_argument("--force", action="store_true")
-    ap.add_argument("--results", default=os.path.join(REPO, "results"))
+    ap.add_argument("--results", type=flags.directory, default=os.path.join(REPO, "results"))
     ap.add_argument("--no-progress", action="store_true")
     return ap
 

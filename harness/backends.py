@@ -14,7 +14,6 @@ tracer must agree at least as well as the tracer agrees with Mitsuba.
 """
 from __future__ import annotations
 
-import argparse
 import gc
 import json
 import os
@@ -95,18 +94,21 @@ def compare(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m harness backends", description=__doc__.split("\n\n")[0])
+    import gridrt
+
+    from . import flags
+    ap = flags.Parser(prog="python -m harness backends", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("save", help="render every scene x variant on one backend into DIR/images.npz")
     s.add_argument("--backend", choices=("llvm", "cuda"))
-    s.add_argument("--scene", action="append", help="scene name or path; repeatable; default: every scenes/*.toml")
-    s.add_argument("--variant", action="append", help=f"repeatable; default: {' '.join(DEFAULT_VARIANTS)}")
-    s.add_argument("--width", type=int, default=160, help="image width (default 160: the images travel back)")
-    s.add_argument("--out", required=True)
+    s.add_argument("--scene", action="append", type=flags.scene, help="scene name or path; repeatable; default: every scenes/*.toml")
+    s.add_argument("--variant", action="append", choices=gridrt.variants.NAMES, help=f"repeatable; default: {' '.join(DEFAULT_VARIANTS)}")
+    s.add_argument("--width", type=flags.positive_int, default=160, help="image width (default 160: the images travel back)")
+    s.add_argument("--out", type=flags.directory, required=True)
     c = sub.add_parser("compare", help="render the same here and compare")
-    c.add_argument("dir")
+    c.add_argument("dir", type=flags.existing_directory, help="a folder holding images.npz from 'save'")
     c.add_argument("--backend", choices=("llvm", "cuda"))
-    c.add_argument("--out", help="also write the table as Markdown")
+    c.add_argument("--out", type=flags.output_file, help="also write the table as Markdown")
     args = ap.parse_args(argv)
     return save(args) if args.command == "save" else compare(args)
 

@@ -135,23 +135,34 @@ def scaled_scene(name: str, scale: float = 1.0, grid: str = "auto"):
     base = load_scene(path)
     w = max(1, round(base.camera.width * scale))
     h = max(1, round(base.camera.height * scale))
-    spec = None if grid == "scene" else ("auto" if grid == "auto" else int(grid))
+    spec = None if grid == "scene" else grid
     return load_scene(path, width=w, height=h, grid=spec)
+
+
+def _grid_arg(text: str):
+    """'scene' (the file's grid), 'auto' or N."""
+    from harness import flags
+    value = text if text == "scene" else flags.grid_arg(text)
+    if isinstance(value, tuple):
+        raise argparse.ArgumentTypeError(f"bench takes 'auto', 'scene' or n, got {text!r}")
+    return value
 
 
 def main(argv=None) -> int:
     import gridrt
 
-    ap = argparse.ArgumentParser(prog="python -m harness bench", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", action="append", help="scene name in scenes/ (repeatable; default: the paper's)")
+    from harness import flags
+    ap = flags.Parser(prog="python -m harness bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scene", action="append", type=flags.scene_in_scenes,
+                    help="scene name in scenes/ (repeatable; default: the paper's)")
     ap.add_argument("--backend", choices=("llvm", "cuda"))
-    ap.add_argument("--variant", default="gpu-ii")
-    ap.add_argument("--frames", type=int, default=10)
-    ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--scale", type=float, default=1.0, help="resolution factor (default 1: the paper's)")
-    ap.add_argument("--grid", default="auto", help="grid spec for gridrt: 'auto' (default), 'scene' (the file's, "
-                    "i.e. the paper's best), or N")
-    ap.add_argument("--json", help="also write the rows as JSON")
+    ap.add_argument("--variant", default="gpu-ii", choices=gridrt.variants.NAMES)
+    ap.add_argument("--frames", type=flags.positive_int, default=10)
+    ap.add_argument("--warmup", type=flags.count, default=2)
+    ap.add_argument("--scale", type=flags.positive_float, default=1.0, help="resolution factor (default 1: the paper's)")
+    ap.add_argument("--grid", type=_grid_arg, default="auto",
+                    help="grid spec for gridrt: 'auto' (default), 'scene' (the file's, i.e. the paper's best), or N")
+    ap.add_argument("--json", type=flags.output_file, help="also write the rows as JSON")
     a = ap.parse_args(argv)
     backend = gridrt.backend.resolve(a.backend)
     names = a.scene or list(PAPER_SCENES)

@@ -4,7 +4,6 @@ Writes results/scenes.png. Scenes render at their own aspect ratio, scaled to --
 """
 from __future__ import annotations
 
-import argparse
 import glob
 import os
 import sys
@@ -58,11 +57,12 @@ def sheet(rendered, path, columns=4):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness.contact_sheet", description=__doc__)
-    p.add_argument("--scenes", nargs="*", help="scene files (default: scenes/*.toml)")
-    p.add_argument("--width", type=int, default=320)
+    from . import flags
+    p = flags.Parser(prog="python -m harness.contact_sheet", description=__doc__)
+    p.add_argument("--scenes", nargs="*", type=flags.existing_file, help="scene files (default: scenes/*.toml)")
+    p.add_argument("--width", type=flags.positive_int, default=320)
     p.add_argument("--backend", choices=("cuda", "llvm"))
-    p.add_argument("-o", "--output", default="results/scenes.png")
+    p.add_argument("-o", "--output", type=flags.output_file, default="results/scenes.png")
     a = p.parse_args(argv)
     rendered = render_all(a.scenes or scene_paths(), a.width, backend=a.backend)
     print("wrote", sheet(rendered, a.output))

@@ -106,23 +106,24 @@ def _intersectors(text: str) -> list[str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m harness hits",
-                                description="gridrt hits against Embree (robust) and Mitsuba on the same rays")
-    p.add_argument("--scene", default=DEFAULT_SCENE,
+    from . import flags
+    p = flags.Parser(prog="python -m harness hits",
+                     description="gridrt hits against Embree (robust) and Mitsuba on the same rays")
+    p.add_argument("--scene", default=DEFAULT_SCENE, type=flags.scene,
                    help=f"scene name in scenes/ or a .toml path (default: {DEFAULT_SCENE})")
     p.add_argument("--rays", choices=("primary", "random", "both"), default="primary")
-    p.add_argument("--width", type=int, help="primary rays at this width, the camera's aspect kept (default: the scene's)")
-    p.add_argument("--random-count", type=int, default=100_000, help="number of random rays (default 100000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random rays")
+    p.add_argument("--width", type=flags.positive_int, help="primary rays at this width, the camera's aspect kept (default: the scene's)")
+    p.add_argument("--random-count", type=flags.positive_int, default=100_000, help="number of random rays (default 100000)")
+    p.add_argument("--seed", type=flags.count, default=0, help="seed of the random rays")
     p.add_argument("--intersector", type=_intersectors, default=list(INTERSECTORS),
                    help="comma-separated list or 'all' (default: all three)")
     p.add_argument("--backend", choices=("llvm", "cuda"), help="gridrt's backend (default: cuda when present)")
     p.add_argument("--precision", choices=("fp32", "fp16", "fp64"), default="fp32")
     p.add_argument("--grid", type=_grid_arg, default="scene", help="'scene' (the file's), 'auto', N or NX,NY,NZ")
-    p.add_argument("--repeats", type=int, default=5, help="timed repeats after one warm-up (default 5)")
+    p.add_argument("--repeats", type=flags.positive_int, default=5, help="timed repeats after one warm-up (default 5)")
     p.add_argument("--no-timing", action="store_true", help="only compare hits")
     p.add_argument("--no-mitsuba", action="store_true", help="leave Mitsuba out")
-    p.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
+    p.add_argument("--json", metavar="PATH", type=flags.output_file, help="also write the rows as JSON")
     return p
 
 

@@ -62,6 +62,12 @@ class Protocol:
     warmup: int = 2
     frames: int = 5
 
+    def __post_init__(self):
+        # A record must say what was done: a frame count of 0 would still time one.
+        if self.warmup < 1 or self.frames < 1:
+            raise ValueError(f"a protocol needs at least 1 warm-up and 1 timed frame, got warmup={self.warmup}, "
+                             f"frames={self.frames}")
+
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 

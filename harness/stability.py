@@ -27,9 +27,9 @@ all and writes the markdown report.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -44,6 +44,8 @@ from gridrt.intersectors import NAMES as INTERSECTORS
 from .bruteforce import intersect_bruteforce
 from .rays import axis_rays, nonfinite_rays, random_rays, random_soup
 
+REPORT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stability.md")
+"""Where the report goes by default, wherever the command runs from (README: results/stability.md)."""
 PRECISIONS = ("fp16", "fp32", "fp64")
 ENGINES = tuple((i, p) for p in PRECISIONS for i in INTERSECTORS)
 REFERENCE = "float64 brute force"
@@ -989,8 +991,8 @@ CASES = {
 }
 
 
-def run_cases(tr: Tracer, names, rays: float = 1.0, max_bytes: int = 2**28, log=None) -> list[Table]:
-    """Run the named cases; ``rays`` scales every case's default ray count."""
+def run_cases(tr: Tracer, names, ray_scale: float = 1.0, max_bytes: int = 2**28, log=None) -> list[Table]:
+    """Run the named cases; ``ray_scale`` multiplies every case's default ray count."""
     sizes = {"watertight": 20000, "self_intersection": 4000, "grazing": 4000, "scale": 3000,
              "degenerate": 4000, "grid": 3000, "invalid": 2000}
     tables = []
@@ -998,11 +1000,11 @@ def run_cases(tr: Tracer, names, rays: float = 1.0, max_bytes: int = 2**28, log=
         t0 = time.perf_counter()
         fn = CASES[name]
         if name in ("acne", "shading"):
-            out = fn(tr, width=max(8, int(round((64 if name == "acne" else 32) * math.sqrt(rays)))))
+            out = fn(tr, width=max(8, int(round((64 if name == "acne" else 32) * math.sqrt(ray_scale)))))
         elif name == "grid":
-            out = fn(tr, max(100, int(sizes[name] * rays)), max_bytes=max_bytes)
+            out = fn(tr, max(100, int(sizes[name] * ray_scale)), max_bytes=max_bytes)
         else:
-            out = fn(tr, max(100, int(sizes[name] * rays)))
+            out = fn(tr, max(100, int(sizes[name] * ray_scale)))
         tables += out
         if log:
             log(f"{name}: {time.perf_counter() - t0:.1f} s")
@@ -1108,21 +1110,22 @@ def write_text(path: str, text: str) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness stability", description=__doc__.split("\n")[0])
+    from . import flags
+    p = flags.Parser(prog="python -m harness stability", description=__doc__.split("\n")[0])
     p.add_argument("--backend", choices=("cuda", "llvm"))
     p.add_argument("--cases", nargs="+", choices=tuple(CASES), default=list(CASES), metavar="CASE",
                    help=f"cases to run (default all: {', '.join(CASES)})")
-    p.add_argument("--rays", type=float, default=1.0, help="scale every case's ray count (and image size)")
-    p.add_argument("--repeats", type=int, default=2, help="timed calls after the first (0: time the first)")
-    p.add_argument("--max-bytes", type=int, default=2**28, help="memory budget of the largest-grid case")
-    p.add_argument("-o", "--output", default="results/stability.md")
+    p.add_argument("--ray-scale", type=flags.positive_float, default=1.0,
+                   help="multiply every case's ray count (and image size) by this factor (default 1)")
+    p.add_argument("--repeats", type=flags.count, default=2, help="timed calls after the first (0: time the first)")
+    p.add_argument("--max-bytes", type=flags.positive_int, default=2**28, help="memory budget of the largest-grid case")
+    p.add_argument("-o", "--output", type=flags.output_file, default=REPORT,
+                   help="the report (default: results/stability.md in the repository)")
     args = p.parse_args(argv)
-    if args.rays <= 0 or args.repeats < 0 or args.max_bytes <= 0:
-        p.error("--rays and --max-bytes must be positive, --repeats >= 0")
     t0 = time.perf_counter()
     tr = Tracer(args.backend, args.repeats)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)
-    tables = run_cases(tr, args.cases, args.rays, args.max_bytes, log)
+    tables = run_cases(tr, args.cases, args.ray_scale, args.max_bytes, log)
     command = "python -m harness stability " + " ".join(argv if argv is not None else sys.argv[1:])
     text = report(tables, tr.backend, command.strip(), time.perf_counter() - t0)
     write_text(args.output, text)

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 from gridrt.intersectors import NAMES as INTERSECTORS
 
-from . import paper
+from . import flags, paper
 from .files import replacing
 from .measure import (MITSUBA, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
                       measure_compare, measure_frames, measure_hits, measure_quality, platform_name, platform_slug,
@@ -762,13 +762,15 @@ def write_all(p: Profile, results: str) -> list[str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m harness tables", description=__doc__.split("\n")[0])
+    ap = flags.Parser(prog="python -m harness tables", description=__doc__.split("\n")[0])
     ap.add_argument("--profile", choices=tuple(PROFILES), default="default")
     ap.add_argument("--backend", choices=("llvm", "cuda"), help="default: CUDA when a GPU is present, else LLVM")
     ap.add_argument("--force", action="store_true", help="re-measure configurations already on disk")
-    ap.add_argument("--scenes", nargs="+", help="measure only these scenes (tables still list every paper row)")
-    ap.add_argument("--results", default=os.path.join(REPO, "results"), help="results folder (default: results/)")
-    ap.add_argument("--max-seconds", type=float, help="start no new measurement after this many seconds, "
+    ap.add_argument("--scenes", nargs="+", choices=PAPER_SCENES, metavar="SCENE",
+                    help="measure only these of the paper's scenes (tables still list every paper row)")
+    ap.add_argument("--results", type=flags.directory, default=os.path.join(REPO, "results"),
+                    help="results folder (default: results/)")
+    ap.add_argument("--max-seconds", type=flags.nonnegative_float, help="start no new measurement after this many seconds, "
                     "then write the tables of what is measured (the next run goes on from there)")
     ap.add_argument("--tables-only", action="store_true",
                     help="measure nothing: write the tables and plots from the records already there")
@@ -780,10 +782,6 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from gridrt import backend as gbackend
     backend = gbackend.resolve(args.backend)
-    unknown = sorted(set(args.scenes or ()) - set(PAPER_SCENES))
-    if unknown:
-        print(f"tables: unknown scenes {unknown}; the paper's are {', '.join(PAPER_SCENES)}", file=sys.stderr)
-        return 2
     p = PROFILES[args.profile].restrict(args.scenes)
     store = RunStore(os.path.join(args.results, "runs"), platform_slug())
     print(f"tables: {p.describe()}\nplatform {platform_name()} -> {store.folder}; backend {backend}", flush=True)

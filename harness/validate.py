@@ -13,7 +13,6 @@ report`` makes a page of them). The exit status is 1 when any case fails the gat
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import gc
 import glob
@@ -29,14 +28,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _scene_paths(names: list[str] | None) -> list[str]:
     if not names:
         return sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml")))
-    out = []
-    for name in names:
-        candidates = [name, os.path.join(ROOT, "scenes", name), os.path.join(ROOT, "scenes", name + ".toml")]
-        path = next((c for c in candidates if os.path.isfile(c)), None)
-        if path is None:
-            raise SystemExit(f"validate: no scene {name!r} (looked for {', '.join(candidates)})")
-        out.append(path)
-    return out
+    from .hits import find_scene
+    return [find_scene(name) for name in names]
 
 
 def size_at_width(path: str, width: int | None) -> tuple[int | None, int | None]:
@@ -80,20 +73,22 @@ HEADER = (f"{'scene':<24} {'variant':<11} {'SSIM':>9} {'PSNR sRGB':>9} {'PSNR li
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m harness validate", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", action="append", help="scene name (scenes/NAME.toml) or path; repeatable; "
+    import gridrt
+
+    from . import flags
+    ap = flags.Parser(prog="python -m harness validate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scene", action="append", type=flags.scene, help="scene name (scenes/NAME.toml) or path; repeatable; "
                     "default: every scenes/*.toml")
-    ap.add_argument("--variant", action="append", help="gridrt variant; repeatable; default: every variant "
+    ap.add_argument("--variant", action="append", choices=gridrt.variants.NAMES, help="gridrt variant; repeatable; default: every variant "
                     "of the backend")
     ap.add_argument("--backend", choices=("llvm", "cuda"), default=None,
                     help="Dr.Jit backend for gridrt and Mitsuba (default: cuda when a GPU is present)")
-    ap.add_argument("--width", type=int, default=256,
+    ap.add_argument("--width", type=flags.count, default=256,
                     help="image width, height following the scene's aspect ratio (default 256; 0: the "
                          "scene's own size)")
-    ap.add_argument("--out", default=None, help="output directory (default results/validation/<backend>)")
+    ap.add_argument("--out", type=flags.directory, default=None, help="output directory (default results/validation/<backend>)")
     args = ap.parse_args(argv)
 
-    import gridrt
     from gridrt import backend as gbackend
     from gridrt.sceneio import load_scene
 
@@ -103,8 +98,6 @@ def main(argv=None) -> int:
     backend = gbackend.resolve(args.backend)
     # By default the variants of this backend: cpu-ii is RT(CPU-ii), the LLVM backend's only.
     variants = args.variant or [v for v in gridrt.variants.NAMES if gridrt.variants.get(v).backend in (None, backend)]
-    for v in variants:
-        gridrt.variants.get(v)  # unknown names fail before any work
     paths = _scene_paths(args.scene)
     out_root = args.out or os.path.join(ROOT, "results", "validation", backend)
     width = None if args.width == 0 else args.width

@@ -191,7 +191,7 @@ def test_shading_extremes_match_closed_forms(tr):
 def test_report_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
     from harness.__main__ import main
     out = tmp_path / "results" / "stability.md"
-    assert main(["stability", "--backend", "llvm", "--cases", "grazing", "--rays", "0.05", "--repeats", "0",
+    assert main(["stability", "--backend", "llvm", "--cases", "grazing", "--ray-scale", "0.05", "--repeats", "0",
                  "-o", str(out)]) == 0
     text = out.read_text()
     assert "## Headline" in text and "Grazing" in text and "| watertight fp32 |" in text

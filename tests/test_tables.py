@@ -157,7 +157,8 @@ def test_cli_passes_force_and_scenes(monkeypatch, tmp_path):
     monkeypatch.setattr(tables, "write_all", lambda p, results: [])
     assert tables.main(["--profile", "default", "--force", "--scenes", "Dragon", "--results", str(tmp_path)]) == 0
     assert seen["force"] is True and list(seen["p"].sweeps) == ["Dragon"] and seen["p"].xii == ()
-    assert tables.main(["--scenes", "Nonsense", "--results", str(tmp_path)]) == 2
+    with pytest.raises(SystemExit, match="2"):
+        tables.main(["--scenes", "Nonsense", "--results", str(tmp_path)])
 
 
 def test_run_jobs_stops_at_its_deadline(tmp_path):
