@@ -340,8 +340,9 @@ def basis(speeds) -> str:
 
 
 def rate(speed: Speed | None, on: str):
-    """The fps of ``speed`` on basis ``on`` ('wall' or 'kernel'); None when not measured."""
-    if speed is None:
+    """The fps of ``speed`` on basis ``on`` ('wall' or 'kernel'); None when not measured or on no
+    basis (e.g. 'mixed freezing')."""
+    if speed is None or on not in ("wall", "kernel"):
         return None
     return speed.fps if on == "wall" else speed.kernel_fps
 
@@ -358,6 +359,12 @@ def _contender_speeds(store: RunStore, cfg: dict) -> dict[str, Speed]:
     """name -> Speed of a 'compare' record ({} when not measured)."""
     f = store.figures(cfg)
     return {} if f is None else {n: Speed.of(c) for n, c in f["contenders"].items()}
+
+
+def _freezing(store: RunStore, cfg: dict) -> set:
+    """The freezing states (True, False; None where not recorded) of a 'compare' record's contenders."""
+    f = store.figures(cfg)
+    return set() if f is None else {c.get("frozen") for c in f["contenders"].values()}
 
 
 def _contenders(store: RunStore, cfg: dict) -> dict:
@@ -440,9 +447,12 @@ def table_viii(p, store, plat, backend) -> Table:
     for r in paper.table("VIII"):
         s = r["scene"]
         g = best_grid(p, s, backend, store)[0] if s in p.sweeps else None
-        speeds = _contender_speeds(store, viii_cfg(p, s, backend, store)) if g is not None else {}
+        cfg = viii_cfg(p, s, backend, store)
+        speeds = _contender_speeds(store, cfg) if g is not None else {}
         speeds = {v: speeds.get(v) for v in VIII_VARIANTS}
         on = basis(speeds.values()) if any(speeds.values()) else None
+        if on and len(_freezing(store, cfg)) > 1:
+            on = "mixed freezing"  # a frozen variant against one traced anew: no ratio
         fps = {v: rate(speeds[v], on) for v in VIII_VARIANTS}
         row = [s, r["optimal_grid"], g]
         for v in VIII_VARIANTS:
@@ -459,7 +469,8 @@ def table_viii(p, store, plat, backend) -> Table:
         "and literal constants; gpu-ii: gpu-ml with the Möller-Trumbore test. " + _res_note(p, PRI),
         "ours_rt_*_fps from the median wall time per frame, ours_kernel_* from the median summed kernel time. "
         f"The ratios ours_ml_over_gpu and ours_ii_over_ml are taken on ours_basis: wall fps where all three "
-        f"frames take at most {BOUND_BY_KERNELS}x their kernels' time, else kernel fps.",
+        f"frames take at most {BOUND_BY_KERNELS}x their kernels' time, else kernel fps; none where the three "
+        "were not all in the same freezing state ('mixed freezing').",
         f"The paper's text: gpu-ml {t['ml_vs_gpu_speedup']}x gpu, gpu-ii {t['ii_vs_ml_speedup']}x gpu-ml."]
     if backend == "llvm":
         notes.append("On the LLVM backend Dr.Jit emulates textures in software, so 'texture memory' costs "

@@ -213,3 +213,16 @@ def test_a_failed_configuration_fails_the_run(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(tables, "write_all", lambda p, results: [])
     assert tables.main(["--profile", "tiny", "--results", str(tmp_path), "--no-progress"]) == 1
     assert "frames__Pri_I__x: RuntimeError: out of luck" in capsys.readouterr().err
+
+
+def test_comparisons_use_kernel_fps_once_a_frame_is_not_bound_by_its_kernels():
+    from harness.tables import BOUND_BY_KERNELS, Speed, basis, rate
+    bound = Speed.of({"fps": 100.0, "kernel_s": {"median": 1 / 110}})        # wall within 1.2x of kernels
+    host = Speed.of({"fps": 100.0, "kernel_s": {"median": 1 / (110 * BOUND_BY_KERNELS)}})
+    assert bound.kernel_bound and not host.kernel_bound
+    assert basis([bound, bound, None]) == "wall"
+    assert basis([bound, host]) == "kernel"
+    assert rate(host, "kernel") == pytest.approx(110 * BOUND_BY_KERNELS)
+    assert rate(host, "wall") == 100.0
+    assert rate(host, "mixed freezing") is None and rate(None, "wall") is None
+    assert Speed.of({"fps": 5.0}).kernel_fps is None and Speed.of({"fps": 5.0}).kernel_bound
