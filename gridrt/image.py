@@ -31,11 +31,13 @@ def write_image(path: str, image: np.ndarray) -> str:
     if ext == ".exr":
         if img.dtype == np.uint8:
             raise ValueError("EXR files hold linear float images, got uint8")
-        data, fmt = np.ascontiguousarray(img, np.float32), oiio.FLOAT
+        # contiguous and aligned: OpenImageIO refuses a misaligned buffer (as numpy arrays
+        # received from another process can be)
+        data, fmt = np.require(img, np.float32, "CA"), oiio.FLOAT
     elif ext == ".png":
         data = img if img.dtype == np.uint8 else \
             np.round(srgb_encode(np.nan_to_num(img, nan=0.0)) * 255.0).astype(np.uint8)
-        data, fmt = np.ascontiguousarray(data), oiio.UINT8
+        data, fmt = np.require(data, None, "CA"), oiio.UINT8
     else:
         raise ValueError(f"unsupported image extension {ext!r}: use .png or .exr")
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

@@ -23,9 +23,10 @@ def main(argv=None) -> int:
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     module = importlib.import_module(COMMANDS[argv[0]])
     from gridrt import BackendError
+    from harness.cluster import ClusterError
     try:
         return int(module.main(argv[1:]) or 0)
-    except BackendError as e:  # the backend asked for cannot run here: say why, as a usage error
+    except (BackendError, ClusterError) as e:  # cannot run here as asked: say why, as a usage error
         print(f"{argv[0]}: {e}", file=sys.stderr)
         return 2
 

@@ -56,10 +56,11 @@ import numpy as np
 from harness import flags
 from harness.files import replacing
 
+from . import cluster
 from .measure import (MITSUBA, MITSUBA_CONTENDERS, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, build_figures,
-                      frames_config, grid_label, gridrt_renderer, load_scene, mitsuba_image, mitsuba_renderer,
-                      platform_name, platform_slug, report_failures, run_jobs, scaled_size,
-                      scene_settings, time_interleaved)
+                      frames_config, grid_label, gridrt_renderer, image_digest, load_scene, mitsuba_image,
+                      mitsuba_renderer, platform_info, platform_name, platform_slug, report_failures, run_jobs,
+                      scaled_size, scene_settings, time_interleaved)
 
 DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
 VARIANTS = ("gpu", "gpu-ml", "gpu-ii", "watertight", "fp16", "fp64")
@@ -304,7 +305,8 @@ def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.nd
     Figures: the configuration's time figures and build figures, fps_base (the baseline's fps in
     the same window) and x_base = fps / fps_base; fps_mitsuba and fps_mitsuba_traced: Mitsuba's
     whitted render of the configuration's spp and max_depth, frozen and traced anew, timed in the
-    same turns, and x_mitsuba = fps / fps_mitsuba (None where Mitsuba cannot run).
+    same turns, and x_mitsuba = fps / fps_mitsuba (None where Mitsuba cannot run); image_sha256
+    (``measure.image_digest``).
     """
     base = baseline_of(config)
     same = all(grid_label(config[k]) == grid_label(base[k]) for k in ("variant", "grid", "spp", "max_depth"))
@@ -330,6 +332,7 @@ def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.nd
     if mitsuba_error:
         figs["mitsuba_timing_error"] = mitsuba_error
     img = last["img"]
+    figs["image_sha256"] = image_digest(img)
     del keep, r
     return figs, img
 
@@ -376,7 +379,7 @@ def _row(config: dict, record: dict | None) -> dict:
 def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, backend: str | None = None,
           scale: int = 2, protocol: Protocol = Protocol(2, 5), mode: str = "axes", store: RunStore | None = None,
           force: bool = False, progress: bool = True, log=print, width: int | None = None,
-          height: int | None = None) -> list[dict]:
+          height: int | None = None, run=run_jobs) -> list[dict]:
     """Measure an ablation sweep of one scene; one row (dict) per configuration.
 
     scene: a name of scenes/ (or a path to its .toml). grids, variants, max_depths, spps: the
@@ -384,7 +387,8 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
     1/scale of the scene's size unless width and height are given. Each row holds the
     configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, base_grid,
     ref_spp, ref_depth, axis), the figures of ``measure_ablation`` (fps, x_base, ssim_ref, ...),
-    and ``pareto``: whether it is on the (x_base, ssim_ref) front of the sweep.
+    and ``pareto``: whether it is on the (x_base, ssim_ref) front of the sweep. run:
+    ``measure.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
     """
     from gridrt import backend as gbackend
     backend = gbackend.resolve(backend)
@@ -396,7 +400,7 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
                                 list(spps or SPPS), backend, width, height, mode)
     store = store or RunStore()
     jobs = [Job(_measured(c), measure_ablation, protocol) for c in configs]
-    records = run_jobs(jobs, store, force=force, desc=f"ablate {scene}", progress=progress, log=log)
+    records = run(jobs, store, force=force, desc=f"ablate {scene}", progress=progress, log=log)
     rows = [_row(c, r) for c, r in zip(configs, records)]
     ok = [i for i, r in enumerate(rows) if r.get("fps") is not None]
     front = pareto_front([(rows[i]["x_base"], rows[i]["ssim_ref"]) for i in ok])
@@ -515,27 +519,32 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--results", type=flags.directory, default=os.path.join(REPO, "results"))
     ap.add_argument("--no-progress", action="store_true")
+    cluster.add_arguments(ap)
     return ap
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from gridrt import backend as gbackend
-    backend = gbackend.resolve(args.backend)
-    store = RunStore(os.path.join(args.results, "runs"), platform_slug())
     folder = os.path.join(args.results, "ablation")
-    tag = f"{store.slug}.{backend}"
-    plat = platform_name()
     results = {}
     t0 = time.perf_counter()
-    for scene in args.scene:
-        rows = sweep(scene, args.grid, args.variant, args.max_depth, args.spp, backend=backend, scale=args.scale,
-                     protocol=Protocol(args.warmup, args.frames), mode=args.mode, store=store, force=args.force,
-                     progress=not args.no_progress,
-                     log=lambda m: print(f"ablate: failed: {m}", file=sys.stderr, flush=True))
-        results[scene] = rows
-        for p in write_outputs(scene, rows, folder, plat, tag):
-            print(f"ablate: wrote {os.path.relpath(p, args.results)}", flush=True)
+    with cluster.session(cluster.spec_from_args(args), args.backend, progress=not args.no_progress,
+                         log=lambda m: print(f"ablate: {m}", flush=True)) as session:
+        backend = session.backend if session else gbackend.resolve(args.backend)
+        info = session.platform if session else platform_info()
+        store = RunStore(os.path.join(args.results, "runs"), platform_slug(info))
+        tag = f"{store.slug}.{backend}"
+        plat = platform_name(info)
+        for scene in args.scene:
+            rows = sweep(scene, args.grid, args.variant, args.max_depth, args.spp, backend=backend,
+                         scale=args.scale, protocol=Protocol(args.warmup, args.frames), mode=args.mode, store=store,
+                         force=args.force, progress=not args.no_progress,
+                         log=lambda m: print(f"ablate: failed: {m}", file=sys.stderr, flush=True),
+                         run=session.run_jobs if session else run_jobs)
+            results[scene] = rows
+            for p in write_outputs(scene, rows, folder, plat, tag):
+                print(f"ablate: wrote {os.path.relpath(p, args.results)}", flush=True)
     lines = [f"# Ablation summary — {plat} ({backend})", "",
              "Each scene's Pareto front of (speed, SSIM to its reference), fastest first. 'x baseline' is the "
              f"fps over the baseline's ({BASE_VARIANT}, grid {BASE_GRID}, spp 1), the two timed frame by frame in "

@@ -25,6 +25,7 @@ in turn (``measure_compare``), so that load from other processes hits them alike
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
 import functools
@@ -128,12 +129,26 @@ def _cpu_model() -> str:
     return _platform.processor() or _platform.machine() or "unknown CPU"
 
 
+def _visible(gpu: dict, visible: str | None) -> bool:
+    """Whether CUDA_VISIBLE_DEVICES (indices or UUID prefixes, comma-separated) lets this process see
+    the card (nvidia-smi lists every card whatever that variable says)."""
+    if visible is None:
+        return True
+    for entry in (e.strip() for e in visible.split(",")):
+        if entry.isdigit() and int(entry) == gpu["index"]:
+            return True
+        if entry.startswith("GPU-") and gpu["uuid"].startswith(entry):
+            return True
+    return False
+
+
 def _gpus() -> list[dict]:
+    """The cards this process may use (name, driver, memory, index, uuid), in nvidia-smi's order."""
     if shutil.which("nvidia-smi") is None:
         return []
     try:
-        out = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version,memory.total", "--format=csv,noheader"],
-                             capture_output=True, text=True, timeout=20)
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version,memory.total,index,uuid",
+                              "--format=csv,noheader"], capture_output=True, text=True, timeout=20)
     except (OSError, subprocess.SubprocessError):
         return []
     if out.returncode != 0:
@@ -141,9 +156,18 @@ def _gpus() -> list[dict]:
     gpus = []
     for line in out.stdout.strip().splitlines():
         parts = [p.strip() for p in line.split(",")]
-        if len(parts) >= 2:
-            gpus.append({"name": parts[0], "driver": parts[1], "memory": parts[2] if len(parts) > 2 else None})
-    return gpus
+        if len(parts) >= 5:
+            gpus.append({"name": parts[0], "driver": parts[1], "memory": parts[2], "index": int(parts[3]),
+                         "uuid": parts[4]})
+    return [g for g in gpus if _visible(g, os.environ.get("CUDA_VISIBLE_DEVICES"))]
+
+
+def _cores() -> int:
+    """The cores this process may run on (its affinity: a cluster worker's own share)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def _version(dist: str) -> str | None:
@@ -171,8 +195,9 @@ def commit() -> str | None:
 
 @functools.lru_cache(maxsize=1)
 def platform_info() -> dict:
-    """What a run ran on: CPU model and cores, GPUs (name, driver), library versions, OS, commit."""
-    return {"cpu": _cpu_model(), "cores": os.cpu_count(), "machine": _platform.machine(),
+    """What a run ran on: CPU model and the cores it may use, the GPUs it may use (name, driver,
+    index, uuid), library versions, OS, commit."""
+    return {"cpu": _cpu_model(), "cores": _cores(), "machine": _platform.machine(),
             "gpus": _gpus(), "os": f"{_platform.system()} {_platform.release()}",
             "python": _platform.python_version(), "drjit": _version("drjit"), "mitsuba": _version("mitsuba"),
             "embreex": _version("embreex"), "commit": commit()}
@@ -290,6 +315,10 @@ def write_json_atomic(path: str, obj) -> str:
     return path
 
 
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
 def _json_default(x):
     if isinstance(x, np.generic):
         return x.item()
@@ -354,7 +383,7 @@ class RunStore:
     A bad record (``check_record``) counts as not measured: it is named through ``warn``, moved
     aside to ``<name>.json.bad`` (or ``<name>.json.<n>.bad``; never deleted), and the next sweep
     measures the configuration again. ``failures`` collects the configurations ``run_jobs`` could
-    not measure with this store: key -> why.
+    not measure with this store: key -> why (``fail``, which also keeps them under ``failed/``).
     """
 
     def __init__(self, root: str = RUNS, slug: str | None = None, warn: Callable[[str], None] = _warn):
@@ -366,6 +395,11 @@ class RunStore:
 
     def path(self, config: dict) -> str:
         return os.path.join(self.folder, config_key(config) + ".json")
+
+    def failure_path(self, config: dict) -> str:
+        """Where a configuration's last failure is kept: ``failed/<key>.json``, beside the records
+        (never read as one, and not counted as measured: the next run tries it again)."""
+        return os.path.join(self.folder, "failed", config_key(config) + ".json")
 
     def has(self, config: dict) -> bool:
         """Whether a good record of the configuration is on disk (a bad one is moved aside)."""
@@ -410,18 +444,31 @@ class RunStore:
         rec = self.load(config)
         return None if rec is None else rec["figures"]
 
-    def save(self, config: dict, figures: dict, protocol: Protocol | None, seconds: float) -> dict:
+    def save(self, config: dict, figures: dict, protocol: Protocol | None, seconds: float,
+             platform: dict | None = None) -> dict:
         """Write the record of a configuration (whole, or not at all); BadRecord (nothing written)
-        when it would not be a good record, e.g. NaN figures."""
+        when it would not be a good record, e.g. NaN figures. platform: where it was measured
+        (default: this process)."""
         key = config_key(config)
         record = {"key": key, "config": config,
                   "protocol": protocol.as_dict() if protocol else None, "figures": figures,
-                  "platform": platform_info(), "platform_slug": self.slug,
-                  "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                  "platform": platform or platform_info(), "platform_slug": self.slug, "date": _now(),
                   "seconds": seconds}
         check_record(json.loads(json.dumps(record, default=_json_default)), key)
         write_json_atomic(self.path(config), record)
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(self.failure_path(config))
         return record
+
+    def fail(self, config: dict, error: str, platform: dict | None = None) -> dict:
+        """Keep a configuration's failure: its error in ``failures`` and, with the configuration and
+        the platform (default: this process), in ``failed/<key>.json``."""
+        key = config_key(config)
+        entry = {"key": key, "config": config, "error": error, "platform": platform or platform_info(),
+                 "date": _now()}
+        write_json_atomic(self.failure_path(config), entry)
+        self.failures[key] = error
+        return entry
 
     def records(self, kind: str | None = None) -> list[dict]:
         """Every good record of this platform (of one kind); bad ones are set aside."""
@@ -458,9 +505,10 @@ def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = 
 
     A tqdm bar runs over the jobs to measure, with its estimate of the time left. A job that fails
     (its measurement raises, or its figures would not make a good record) is reported through
-    ``log``, added to ``store.failures`` and left unrecorded (so a later run retries it); its
-    record is None.
+    ``log`` and kept by ``store.fail`` (in ``store.failures`` and under ``failed/``, not as a
+    record: a later run retries it); its record is None.
     deadline: a ``time.monotonic()`` after which no new job starts (the rest stay unmeasured).
+    ``harness.cluster.Session.run_jobs`` does the same on a Dask cluster.
     """
     from tqdm import tqdm
 
@@ -479,7 +527,7 @@ def run_jobs(jobs: list[Job], store: RunStore, force: bool = False, desc: str = 
             figures = job.measure(job.config, job.protocol)
             done[id(job)] = store.save(job.config, figures, job.protocol, time.perf_counter() - t0)
         except Exception as e:  # a sweep goes on past one bad configuration
-            store.failures[config_key(job.config)] = f"{type(e).__name__}: {e}"
+            store.fail(job.config, f"{type(e).__name__}: {e}")
             if log:
                 log(f"{config_key(job.config)}: {type(e).__name__}: {e}")
         finally:
@@ -491,8 +539,8 @@ def report_failures(command: str, store: RunStore) -> int:
     """A sweep's exit status: 0, or 1 after listing on stderr every configuration that failed."""
     if not store.failures:
         return 0
-    print(f"{command}: {len(store.failures)} configurations failed (not recorded; the next run retries them):",
-          file=sys.stderr)
+    print(f"{command}: {len(store.failures)} configurations failed (kept under {store.folder}/failed/, not "
+          "recorded; the next run retries them):", file=sys.stderr)
     for key, why in store.failures.items():
         print(f"  {key}: {why}", file=sys.stderr)
     return 1
@@ -554,19 +602,29 @@ def build_figures(r) -> dict:
             "frozen": r.frozen}
 
 
+def image_digest(img: np.ndarray) -> str:
+    """SHA-256 of an image's bytes (its shape and dtype included): records of one configuration made
+    anywhere hold the same digest exactly when they rendered the same image bit for bit."""
+    import hashlib
+    a = np.ascontiguousarray(img)
+    return hashlib.sha256(f"{a.dtype.str}{a.shape}".encode() + a.tobytes()).hexdigest()
+
+
 def render_frames(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
     """gridrt's frames of a configuration: (figures, the last frame (H, W, 3) float32).
 
     Figures: the ``time_frames`` figures, plus load_s, grid_s (grid build), upload_s (device
     data), grid (its stats), device_bytes, rays (primary rays per frame), mrays (primary rays
-    per second at the median wall time), kernels (launches per frame), backend.
+    per second at the median wall time), kernels (launches per frame), backend, image_sha256
+    (``image_digest`` of the last frame).
     """
     _, load_s = load_scene(config)
     r, frame, last = gridrt_renderer(config)
     figs = time_frames(frame, protocol)
     rays = config["width"] * config["height"] * config["spp"] ** 2
-    figs.update(load_s=load_s, rays=rays, mrays=rays * figs["fps"] / 1e6, **build_figures(r))
     img = last["img"]
+    figs.update(load_s=load_s, rays=rays, mrays=rays * figs["fps"] / 1e6, image_sha256=image_digest(img),
+                **build_figures(r))
     del r
     return figs, img
 

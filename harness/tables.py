@@ -36,11 +36,11 @@ from dataclasses import dataclass, field
 
 from gridrt.intersectors import NAMES as INTERSECTORS
 
-from . import flags, paper
+from . import cluster, flags, paper
 from .files import replacing
 from .measure import (MITSUBA, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
-                      measure_compare, measure_frames, measure_hits, measure_quality, platform_name, platform_slug,
-                      platforms, report_failures, run_jobs, scaled_size, scene_settings)
+                      measure_compare, measure_frames, measure_hits, measure_quality, platform_info, platform_name,
+                      platform_slug, platforms, report_failures, run_jobs, scaled_size, scene_settings)
 
 PRI = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V")
 BIG = ("Dragon", "Buddha", "Alexandra")
@@ -210,10 +210,11 @@ def reference_jobs(p: Profile, backend: str, store: RunStore) -> list[Job]:
 
 
 def measure_all(p: Profile, backend: str, store: RunStore, force: bool = False, progress: bool = True,
-                log=print, deadline: float | None = None) -> int:
+                log=print, deadline: float | None = None, run=run_jobs) -> int:
     """Run every job of the profile not yet measured (all with ``force``); returns how many ran.
 
     deadline: a ``time.monotonic()`` after which no new configuration starts (a later run goes on).
+    run: ``measure.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
     """
     ran = 0
     phases = [("grid sweeps", lambda: sweep_jobs(p, backend)),
@@ -224,7 +225,7 @@ def measure_all(p: Profile, backend: str, store: RunStore, force: bool = False, 
         jobs = [j for j in make() if store.path(j.config) not in seen]
         seen.update(store.path(j.config) for j in jobs)
         before = {store.path(j.config): _mtime(store.path(j.config)) for j in jobs}
-        run_jobs(jobs, store, force=force, desc=name, progress=progress, log=log, deadline=deadline)
+        run(jobs, store, force=force, desc=name, progress=progress, log=log, deadline=deadline)
         ran += sum(_mtime(path) != before[path] for path in before)
     return ran
 
@@ -786,21 +787,28 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--tables-only", action="store_true",
                     help="measure nothing: write the tables and plots from the records already there")
     ap.add_argument("--no-progress", action="store_true")
+    cluster.add_arguments(ap)
     return ap
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from gridrt import backend as gbackend
-    backend = gbackend.resolve(args.backend)
     p = PROFILES[args.profile].restrict(args.scenes)
-    store = RunStore(os.path.join(args.results, "runs"), platform_slug())
-    print(f"tables: {p.describe()}\nplatform {platform_name()} -> {store.folder}; backend {backend}", flush=True)
     t0 = time.perf_counter()
     deadline = None if args.max_seconds is None else time.monotonic() + args.max_seconds
-    ran = 0 if args.tables_only else measure_all(
-        p, backend, store, force=args.force, progress=not args.no_progress, deadline=deadline,
-        log=lambda m: print(f"tables: {m}", file=sys.stderr, flush=True))
+    spec = None if args.tables_only else cluster.spec_from_args(args)
+    with cluster.session(spec, args.backend, progress=not args.no_progress,
+                         log=lambda m: print(f"tables: {m}", flush=True)) as session:
+        backend = session.backend if session else gbackend.resolve(args.backend)
+        info = session.platform if session else platform_info()
+        store = RunStore(os.path.join(args.results, "runs"), platform_slug(info))
+        print(f"tables: {p.describe()}\nplatform {platform_name(info)} -> {store.folder}; backend {backend}",
+              flush=True)
+        ran = 0 if args.tables_only else measure_all(
+            p, backend, store, force=args.force, progress=not args.no_progress, deadline=deadline,
+            log=lambda m: print(f"tables: {m}", file=sys.stderr, flush=True),
+            run=session.run_jobs if session else run_jobs)
     t1 = time.perf_counter()
     written = write_all(p, args.results)
     t2 = time.perf_counter()

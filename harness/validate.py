@@ -22,6 +22,8 @@ import os
 import sys
 import time
 
+from . import cluster
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -72,6 +74,59 @@ HEADER = (f"{'scene':<24} {'variant':<11} {'SSIM':>9} {'PSNR sRGB':>9} {'PSNR li
           f"{'hits':>9}  gate")
 
 
+_REFERENCE: dict = {}
+
+
+def _reference(path: str, width: int | None, backend: str) -> dict:
+    """The scene and Mitsuba's renders of it (whitted, aov), or the error making them; the last
+    scene is kept, so that its variants, which follow it, share one reference."""
+    key = (path, width, backend)
+    if key not in _REFERENCE:
+        from gridrt.sceneio import load_scene
+
+        from . import mitsuba_ref as mr
+        _REFERENCE.clear()
+        w, h = size_at_width(path, width)
+        try:
+            scene = load_scene(path, width=w, height=h)
+            t0 = time.perf_counter()
+            ref = mr.render_whitted(scene, mr.VARIANTS[backend])
+            aov = mr.render_aov(scene, mr.VARIANTS[backend])
+            _REFERENCE[key] = {"scene": scene, "ref": ref, "aov": aov, "seconds": time.perf_counter() - t0}
+        except Exception as e:  # a broken scene must not stop the others
+            _REFERENCE[key] = {"error": f"{type(e).__name__}: {e}"}
+    return _REFERENCE[key]
+
+
+def validate_case(path: str, variant: str, backend: str, width: int | None) -> dict:
+    """One scene x variant against Mitsuba: {'result' (the summary's entry), 'gate' (GateResult),
+    'image', 'error_map', 'reference' ((H, W, 3) float32 each), 'scene_line'}; on failure
+    {'result'} with an 'error'. Runs in this process or as a cluster task."""
+    import gridrt
+
+    from . import gate, metrics
+    name = os.path.splitext(os.path.basename(path))[0]
+    m = _reference(path, width, backend)
+    if "error" in m:
+        return {"result": {"scene": name, "variant": variant, "error": m["error"], "passed": False}}
+    scene = m["scene"]
+    t0 = time.perf_counter()
+    try:
+        r = gridrt.Renderer(scene, variant, backend=backend)
+        img = r.render()
+        hits = r.primary_hits()
+        del r
+        gc.collect()  # one renderer at a time
+    except Exception as e:
+        return {"result": {"scene": name, "variant": variant, "error": f"{type(e).__name__}: {e}", "passed": False}}
+    res = gate.check(img, m["ref"], hits, m["aov"], variant=variant)
+    return {"result": {"scene": name, "variant": variant, "width": scene.camera.width, "height": scene.camera.height,
+                       "seconds": time.perf_counter() - t0, **res.as_dict()},
+            "gate": res, "image": img, "error_map": metrics.error_map(img, m["ref"]), "reference": m["ref"],
+            "scene_line": f"{scene.camera.width}x{scene.camera.height}, {scene.num_triangles:,} triangles, "
+                          f"Mitsuba {m['seconds']:.1f} s"}
+
+
 def main(argv=None) -> int:
     import gridrt
 
@@ -87,19 +142,17 @@ def main(argv=None) -> int:
                     help="image width, height following the scene's aspect ratio (default 256; 0: the "
                          "scene's own size)")
     ap.add_argument("--out", type=flags.directory, default=None, help="output directory (default results/validation/<backend>)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar (with --cluster)")
+    cluster.add_arguments(ap)
     args = ap.parse_args(argv)
 
     from gridrt import backend as gbackend
-    from gridrt.sceneio import load_scene
 
-    from . import gate, metrics
+    from . import metrics
     from . import mitsuba_ref as mr
+    from .measure import platform_info
 
-    backend = gbackend.resolve(args.backend)
-    # By default the variants of this backend: cpu-ii is RT(CPU-ii), the LLVM backend's only.
-    variants = args.variant or [v for v in gridrt.variants.NAMES if gridrt.variants.get(v).backend in (None, backend)]
     paths = _scene_paths(args.scene)
-    out_root = args.out or os.path.join(ROOT, "results", "validation", backend)
     width = None if args.width == 0 else args.width
     try:
         import OpenImageIO  # noqa: F401
@@ -117,57 +170,44 @@ def main(argv=None) -> int:
             import numpy as np
             np.save(path_stem + ".npy", img)
 
-    total = len(paths) * len(variants)
-    done = 0
-    results = []
     t_start = time.perf_counter()
-    print(f"gridrt vs Mitsuba {mr.VARIANTS[backend]} on {backend}: {len(paths)} scenes x {len(variants)} variants",
-          flush=True)
-    table = [HEADER]
-    for path in paths:
-        name = os.path.splitext(os.path.basename(path))[0]
-        scene_dir = os.path.join(out_root, name)
-        os.makedirs(scene_dir, exist_ok=True)
-        w, h = size_at_width(path, width)
-        try:
-            scene = load_scene(path, width=w, height=h)
-            t0 = time.perf_counter()
-            ref = mr.render_whitted(scene, mr.VARIANTS[backend])
-            aov = mr.render_aov(scene, mr.VARIANTS[backend])
-            t_ref = time.perf_counter() - t0
-            save(os.path.join(scene_dir, "mitsuba"), ref)
-        except Exception as e:  # a broken scene must not stop the others
-            for v in variants:
-                done += 1
-                results.append({"scene": name, "variant": v, "error": f"{type(e).__name__}: {e}", "passed": False})
-                table.append(_row(results[-1]))
-            print(f"[{done}/{total}] {name}: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
-            continue
-        print(f"  {name}: {scene.camera.width}x{scene.camera.height}, {scene.num_triangles:,} triangles, "
-              f"Mitsuba {t_ref:.1f} s", flush=True)
-        for v in variants:
-            done += 1
-            t0 = time.perf_counter()
-            try:
-                r = gridrt.Renderer(scene, v, backend=backend)
-                img = r.render()
-                hits = r.primary_hits()
-                del r
-                gc.collect()  # one renderer at a time
-            except Exception as e:
-                results.append({"scene": name, "variant": v, "error": f"{type(e).__name__}: {e}", "passed": False})
-                print(f"[{done}/{total}] {name} {v}: {results[-1]['error']}", file=sys.stderr, flush=True)
-                table.append(_row(results[-1]))
+    with cluster.session(cluster.spec_from_args(args), args.backend, progress=not args.no_progress,
+                         log=lambda m: print(f"validate: {m}", flush=True)) as session:
+        backend = session.backend if session else gbackend.resolve(args.backend)
+        info = session.platform if session else platform_info()  # the workers' with --cluster
+        # By default the variants of this backend: cpu-ii is RT(CPU-ii), the LLVM backend's only.
+        variants = args.variant or [v for v in gridrt.variants.NAMES
+                                    if gridrt.variants.get(v).backend in (None, backend)]
+        out_root = args.out or os.path.join(ROOT, "results", "validation", backend)
+        cases = [(path, v, backend, width) for path in paths for v in variants]
+        print(f"gridrt vs Mitsuba {mr.VARIANTS[backend]} on {backend}: {len(paths)} scenes x {len(variants)} "
+              "variants", flush=True)
+        found: dict[int, dict] = {}
+        scenes_seen = set()
+        run = session.map if session else cluster.in_process_map
+        for i, out, error in run(validate_case, cases):
+            path, v = cases[i][:2]
+            name = os.path.splitext(os.path.basename(path))[0]
+            if error is not None:  # the task itself was lost (its workers kept dying)
+                out = {"result": {"scene": name, "variant": v, "error": error, "passed": False}}
+            r = found[i] = out["result"]
+            scene_dir = os.path.join(out_root, name)
+            os.makedirs(scene_dir, exist_ok=True)
+            if "reference" in out and name not in scenes_seen:
+                scenes_seen.add(name)
+                save(os.path.join(scene_dir, "mitsuba"), out["reference"])
+                print(f"  {name}: {out['scene_line']}", flush=True)
+            if "error" in r:
+                print(f"[{len(found)}/{len(cases)}] {name} {v}: {r['error']}", file=sys.stderr, flush=True)
                 continue
-            res = gate.check(img, ref, hits, aov, variant=v)
-            save(os.path.join(scene_dir, v), img)
-            save(os.path.join(scene_dir, f"{v}-error"), metrics.error_map(img, ref), exr=False)
+            save(os.path.join(scene_dir, v), out["image"])
+            save(os.path.join(scene_dir, f"{v}-error"), out["error_map"], exr=False)
             if have_oiio:
-                save(os.path.join(scene_dir, f"{v}-flip"), metrics.flip_heatmap(metrics.flip(img, ref)), exr=False)
-            results.append({"scene": name, "variant": v, "width": scene.camera.width,
-                            "height": scene.camera.height, "seconds": time.perf_counter() - t0, **res.as_dict()})
-            table.append(_row(results[-1]))
-            print(f"[{done}/{total}] {name} {v}: {res.summary()}", flush=True)
+                save(os.path.join(scene_dir, f"{v}-flip"),
+                     metrics.flip_heatmap(metrics.flip(out["image"], out["reference"])), exr=False)
+            print(f"[{len(found)}/{len(cases)}] {name} {v}: {out['gate'].summary()}", flush=True)
+    results = [found[i] for i in sorted(found)]
+    table = [HEADER] + [_row(r) for r in results]
 
     print()
     print("\n".join(table))
@@ -176,9 +216,8 @@ def main(argv=None) -> int:
           f"({time.perf_counter() - t_start:.0f} s); images in {out_root}")
     os.makedirs(out_root, exist_ok=True)
     from harness.files import replacing
-    from harness.measure import platform_info
     with replacing(os.path.join(out_root, "summary.json")) as fh:
-        json.dump({"backend": backend, "mitsuba_variant": mr.VARIANTS[backend], "platform": platform_info(),
+        json.dump({"backend": backend, "mitsuba_variant": mr.VARIANTS[backend], "platform": info,
                    "results": results}, fh, indent=2)
     with replacing(os.path.join(out_root, "summary.csv"), newline="") as fh:
         wr = csv.writer(fh)

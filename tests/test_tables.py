@@ -153,7 +153,7 @@ def test_force_measures_again(results, backend, tmp_path, monkeypatch):
 def test_cli_passes_force_and_scenes(monkeypatch, tmp_path):
     seen = {}
     monkeypatch.setattr(tables, "measure_all",
-                        lambda p, b, s, force, progress, log, deadline: seen.update(p=p, force=force) or 0)
+                        lambda p, b, s, force, progress, log, deadline, run: seen.update(p=p, force=force) or 0)
     monkeypatch.setattr(tables, "write_all", lambda p, results: [])
     assert tables.main(["--profile", "default", "--force", "--scenes", "Dragon", "--results", str(tmp_path)]) == 0
     assert seen["force"] is True and list(seen["p"].sweeps) == ["Dragon"] and seen["p"].xii == ()

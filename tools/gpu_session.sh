@@ -3,7 +3,8 @@
 #   source .whl/install.sh .whl && bash tools/gpu_session.sh "$OUT"
 # (build .whl with `shared/gpu/wheelhouse.sh .whl flip-evaluator==1.7` and validate and tables record
 # mean FLIP too: the GPU machine has no OpenImageIO; set GRIDRT_COMMIT=<hash of the tree sent> and every
-# record names the commit it was measured at: the copy there has no .git)
+# record names the commit it was measured at: the copy there has no .git; step `cluster` needs dask and
+# distributed there: WITH_DEPS=1 shared/gpu/wheelhouse.sh .whl dask==2026.8.0 distributed==2026.8.0 tqdm==4.70.1)
 # Everything lands in OUT/gpu.tar.gz (the device tool returns few files): logs, raw JSON and
 # results/ as the harness wrote it there. GPU_ONLY names the steps to run (default: all but tables;
 # add `tables` to measure them with the time left, or give them a call of their own:
@@ -15,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device cluster} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -52,6 +53,9 @@ step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
+# a small ablation in-process, through `--cluster local` (one worker per card), in-process again:
+# same keys and images, fps within the serial runs' noise (needs dask and distributed in .whl)
+step cluster 150 python3 tools/cluster_check.py --backend cuda --out "$work/cluster" --json "$work/cluster.json"
 # tables last: it stops starting measurements in time to write what it has (the next run resumes)
 step tables 560 python3 -m harness tables --backend cuda --force --no-progress \
   --max-seconds $(( deadline - $(date +%s) - 60 ))
