@@ -206,7 +206,7 @@ def test_a_bad_record_is_set_aside_and_measured_again(results, backend, tmp_path
 
 
 def test_a_failed_configuration_fails_the_run(monkeypatch, tmp_path, capsys):
-    def measure_all(p, backend, store, force, progress, log, deadline):
+    def measure_all(p, backend, store, force, progress, log, deadline, run):
         store.failures["frames__Pri_I__x"] = "RuntimeError: out of luck"
         return 0
     monkeypatch.setattr(tables, "measure_all", measure_all)
