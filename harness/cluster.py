@@ -358,6 +358,19 @@ def in_process_map(fn: Callable, items: list[tuple]) -> Iterator[tuple[int, obje
         yield i, fn(*item), None
 
 
+_UNTIMED_DROP = {"date", "platform", "platform_slug", "seconds"}
+
+
+def untimed(record):
+    """A record (or any part of one) without what timing decides: times ('*_s', '*_seconds'), rates
+    ('fps*', 'x_*', '*mrays'), the date and the platform. Two runs of one configuration, here or on
+    a cluster, must agree on the rest exactly (image digests included)."""
+    if not isinstance(record, dict):
+        return record
+    return {k: untimed(v) for k, v in record.items()
+            if k not in _UNTIMED_DROP and not k.endswith(("_s", "_seconds", "mrays")) and not k.startswith(("fps", "x_"))}
+
+
 def _check(client, backend: str) -> dict:
     """The workers' common platform, once they run one task at a time, each on a card (or cores)
     of its own; ClusterError otherwise."""

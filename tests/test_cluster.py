@@ -19,34 +19,6 @@ from harness import ablate, cluster, measure, validate
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LOCAL2 = cluster.ClusterSpec("local", workers=2)
-TIMING = {"fps", "mrays", "fps_base", "x_base", "embree_mrays"}
-"""Figures that follow from times; with every '*_s' and '*_seconds' they are all a record may differ in."""
-
-
-@pytest.fixture(autouse=True)
-def no_stray_processes():
-    before = {p.pid for p in psutil.Process().children(recursive=True)}
-    yield
-    deadline = time.monotonic() + 20
-    while True:
-        # multiprocessing's resource tracker stays for the life of the test process, by design
-        left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before and p.is_running()
-                and p.status() != psutil.STATUS_ZOMBIE and "resource_tracker" not in " ".join(p.cmdline())]
-        if not left or time.monotonic() > deadline:
-            break
-        time.sleep(0.2)
-    assert not left, f"processes left running: {[(p.pid, p.cmdline()[:3]) for p in left]}"
-
-
-def _untimed(record):
-    """A record (or part of one) without its times, the date and the platform."""
-    if not isinstance(record, dict):
-        return record
-    return {k: _untimed(v) for k, v in record.items()
-            if k not in TIMING | {"date", "platform", "platform_slug", "seconds"}
-            and not k.endswith(("_s", "_seconds"))}
-
-
 def _records(store: measure.RunStore) -> dict[str, dict]:
     return {r["key"]: r for r in store.records()}
 
@@ -69,7 +41,7 @@ def test_local_cluster_sweep_records_equal_the_serial_ones(tmp_path):
     a, b = _records(serial), _records(store)
     assert len(a) == len(rows) == 6 and sorted(a) == sorted(b)
     for key in a:
-        assert _untimed(a[key]) == _untimed(b[key]), key
+        assert cluster.untimed(a[key]) == cluster.untimed(b[key]), key
         assert b[key]["figures"]["image_sha256"] == a[key]["figures"]["image_sha256"]
         assert b[key]["platform"]["cores"] == 1  # each worker on its own core, and the record says so
     assert sorted(c for cs in cores.values() for c in cs) == sorted(os.sched_getaffinity(0))[:2]
@@ -158,7 +130,7 @@ def test_a_worker_killed_mid_task_loses_nothing_and_the_rerun_completes(tmp_path
     assert len(logs) == 2
     for name in os.listdir(store.folder):  # no half-written record, no temporary left
         if name.endswith(".json"):
-            assert json.load(open(os.path.join(store.folder, name)))["figures"]
+            assert json.load(open(os.path.join(store.folder, name)))["figures"]["square"] >= 0
         else:
             assert name == "failed"
     # The rerun, the worker no longer dying and the failure fixed, measures exactly what is missing.

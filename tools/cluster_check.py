@@ -20,17 +20,10 @@ import sys
 import tempfile
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+from harness.cluster import untimed  # noqa: E402
 SWEEP = ["--scene", "Pri_V", "--grid", "2", "8", "auto", "--variant", "gpu", "gpu-ii", "--max-depth", "1",
          "--spp", "1", "--scale", "2", "--warmup", "2", "--frames", "10", "--no-progress"]
-TIMED = {"fps", "mrays", "fps_base", "x_base", "embree_mrays"}
-
-
-def untimed(x):
-    """A record (or part of one) without its times, date and platform."""
-    if not isinstance(x, dict):
-        return x
-    return {k: untimed(v) for k, v in x.items()
-            if k not in TIMED | {"date", "platform", "platform_slug", "seconds"} and not k.endswith(("_s", "_seconds"))}
 
 
 def records(results: str) -> dict[str, dict]:
