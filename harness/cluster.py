@@ -45,7 +45,6 @@ import importlib.util
 import logging
 import os
 import socket
-import sys
 import time
 import tomllib
 import uuid

@@ -11,7 +11,6 @@ import sys
 import time
 
 import dask
-import numpy as np
 import psutil
 import pytest
 
