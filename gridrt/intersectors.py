@@ -12,7 +12,9 @@ is an error, never a fall-back.
 * ``moller``: Möller–Trumbore barycentric test (the paper's "ii" versions): fewer operations.
 * ``watertight``: Woop, Benthin and Wald (2013): edge functions in a ray-aligned sheared frame,
   recomputed in double precision when one is exactly zero, so rays through shared edges and
-  vertices never fall through.
+  vertices never fall through. Its t comes from the triangle's plane, in double precision (see
+  ``plane_t``): exact where the true distance is representable (a hit on an axis-aligned plane
+  at z = 0 from z = -100 is t = 100), and otherwise the float64 value rounded once.
 """
 from __future__ import annotations
 
@@ -34,6 +36,8 @@ class WatertightRay:
         swap = dz < 0
         kx, ky = dr.select(swap, ky, kx), dr.select(swap, kx, ky)
         self.o, self.kx, self.ky, self.kz = o, kx, ky, kz
+        V64 = dr.float64_array_t(type(o))
+        self.o64, self.d64 = V64(o), V64(d)
         self.sx = _pick(d, kx) / dz
         self.sy = _pick(d, ky) / dz
         self.sz = 1.0 / dz
@@ -98,11 +102,26 @@ def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
         ww = dr.select(redo, Float(F64(bx) * F64(ay) - F64(by) * F64(ax)), ww)
     outside = ((uu < 0) | (vv < 0) | (ww < 0)) & ((uu > 0) | (vv > 0) | (ww > 0))
     det = uu + vv + ww
-    tt = (uu * az + vv * bz + ww * cz) * ray.sz
     inv = dr.rcp(det)
-    t = tt * inv
+    t = plane_t(ray.o64, ray.d64, v0, v1, v2, Float)
     hit = ~outside & (det != 0) & (t >= tmin) & (t <= tmax)
     return hit, t, vv * inv, ww * inv
+
+
+def plane_t(o64, d64, v0, v1, v2, Float):
+    """t of the ray (o64, d64 in double) in the plane of (v0, v1, v2): n.(v0 - o) / n.d, in double,
+    rounded once to ``Float``.
+
+    Woop's t, the edge functions' weighted sum of the vertices' sheared depths, is not exact even
+    where the answer is representable: on an axis-aligned plane its three products round apart.
+    The plane's, in double, carries a relative error of a few 2^-53, far below half an ulp of
+    single precision: a representable t comes out exact (any axis-aligned plane, any direction),
+    and any other rounds to within one ulp of the float64 value.
+    """
+    V64 = type(o64)
+    p0 = V64(v0)
+    n = dr.cross(V64(v1) - p0, V64(v2) - p0)
+    return Float(dr.dot(n, p0 - o64) / dr.dot(n, d64))
 
 
 class Intersector(NamedTuple):

@@ -1,72 +1,95 @@
-"""``gridrt.intersect``: hit queries over the uniform grid, numpy in, numpy out."""
+"""``gridrt.intersect`` and ``HitQuery``: hit queries over the uniform grid.
+
+Rays come in as numpy, Dr.Jit or any ``__dlpack__`` / ``__cuda_array_interface__`` array (torch,
+CuPy, JAX ...) and the hits go back as the same framework's arrays on the same device
+(``gridrt.arrays``). A ``HitQuery`` freezes its kernel (``dr.freeze``): a call with the same ray
+count, mode and options as an earlier one replays it without tracing Python.
+"""
 from __future__ import annotations
 
+import gc
+import os
 from dataclasses import dataclass
 
+import drjit as dr
 import numpy as np
 
+from . import arrays
 from . import backend as _backend
 from . import intersectors as isect
 from .scene import Scene
 
 MODES = ("first", "any", "all")
 
+MEMORY_FRACTION = 0.5
+"""A query refuses to allocate more than this fraction of the memory available when it starts
+(``memory_budget``), unless given its own ``max_bytes``."""
+
 
 @dataclass
 class Hits:
-    """Result of ``intersect``. For mode 'first' every array is (R,): the closest hit. For 'any'
-    only ``hit`` is meaningful (occlusion; t is inf, tri -1, u = v = 0). For 'all' t/tri/u/v are
-    (R, max_hits), ordered by t, padded with inf / -1 / 0, and ``count`` (R,) is the number of
-    crossings per ray (it may exceed max_hits; the closest max_hits are kept)."""
-    hit: np.ndarray
-    t: np.ndarray
-    tri: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    count: np.ndarray | None = None
+    """Result of ``intersect``, in the rays' framework and device (numpy for numpy rays).
+
+    For mode 'first' every array is (R,): the closest hit. For 'any' only ``hit`` is meaningful
+    (occlusion; t is inf, tri -1, u = v = 0). For 'all' t/tri/u/v are (R, max_hits), ordered by
+    t, padded with inf / -1 / 0, and ``count`` (R,) is the number of crossings per ray (it may
+    exceed max_hits; the closest max_hits are kept). hit: bool; tri, count: int32; t, u, v: the
+    query's precision (float64 for fp64, else float32). ``normal`` (unit geometric normal,
+    ``(v1 - v0) x (v2 - v0)`` normalised) and ``point`` (the hit point on the triangle, from its
+    barycentrics) are (R, 3), or (R, max_hits, 3) for 'all', zero where there is no hit; None
+    unless asked for.
+    """
+    hit: object
+    t: object
+    tri: object
+    u: object
+    v: object
+    count: object | None = None
+    normal: object | None = None
+    point: object | None = None
 
 
 _MAX_LANES = 2**32 - 1
 """Dr.Jit arrays hold fewer than 2^32 entries."""
 
 
-def _array(value, name):
+class QueryMemoryError(MemoryError, ValueError):
+    """A query would need more memory than its budget."""
+
+
+def memory_budget(backend: str) -> int:
+    """Bytes a query may allocate: ``MEMORY_FRACTION`` of the memory available now (the GPU's free
+    memory on CUDA where the driver reports it, else the host's)."""
+    free = None
+    if backend == "cuda":
+        free = _cuda_free_bytes()
+    if free is None:
+        free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return int(MEMORY_FRACTION * free)
+
+
+def _cuda_free_bytes():
+    import ctypes
     try:
-        return np.asarray(value)
-    except (TypeError, ValueError) as e:  # ragged nested lists, say
-        raise ValueError(f"{name} must be an (R, 3) array of numbers: {e}") from None
+        cuda = ctypes.CDLL("libcuda.so.1")
+        free, total = ctypes.c_size_t(), ctypes.c_size_t()
+        if cuda.cuMemGetInfo_v2(ctypes.byref(free), ctypes.byref(total)) == 0:
+            return int(free.value)
+    except OSError:
+        pass
+    return None
 
 
-def _number(value, name) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    return float(value)
-
-
-def _max_hits(value, rays: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"max_hits must be an integer >= 1, got {value!r}")
-    if value < 1:
-        raise ValueError(f"max_hits must be >= 1, got {value}")
-    if rays * int(value) > _MAX_LANES:
-        raise ValueError(f"max_hits={value} for {rays:,} rays needs {rays * int(value):,} hit slots, more than "
-                         f"the {_MAX_LANES:,} a Dr.Jit array holds; trace fewer rays per call or lower max_hits")
-    return int(value)
-
-
-def _as_rays(origins, directions):
-    o = _array(origins, "origins")
-    d = _array(directions, "directions")
-    for name, a in (("origins", o), ("directions", d)):
-        if a.ndim != 2 or a.shape[1] != 3:
-            raise ValueError(f"{name} must have shape (R, 3), got {a.shape}")
-        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
-            raise ValueError(f"{name} must be numbers, got dtype {a.dtype}")
-    if o.shape != d.shape:
-        raise ValueError(f"origins {o.shape} and directions {d.shape} must have the same shape")
-    if len(o) > _MAX_LANES:
-        raise ValueError(f"{len(o):,} rays are more than the {_MAX_LANES:,} one call can trace; split them")
-    return o, d
+def query_bytes(rays: int, mode: str, max_hits: int, precision: str, normals=False, points=False,
+                host_copy=True) -> int:
+    """Bytes a query of ``rays`` rays allocates for its results: device buffers (hit, t, tri, u,
+    v, count; normals and points as asked), and as much again on the host when the results are
+    copied back (numpy rays)."""
+    f = 8 if precision == "fp64" else 4
+    per_slot = 3 * f + 4 + (3 * f if normals else 0) + (3 * f if points else 0)   # t u v tri (+ vectors)
+    slots = max_hits if mode == "all" else 1
+    per_ray = slots * per_slot + 4 + 1 + 6 * f    # count, hit, the rays themselves
+    return rays * per_ray * (2 if host_copy else 1)
 
 
 def _geometry(scene_or_vf):
@@ -76,8 +99,8 @@ def _geometry(scene_or_vf):
         v, f = scene_or_vf
     except (TypeError, ValueError):
         raise ValueError("intersect() needs a gridrt.Scene or a (vertices, faces) pair") from None
-    v = _array(v, "vertices")
-    f = _array(f, "faces")
+    v = _host_array(v, "vertices")
+    f = _host_array(f, "faces")
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
         raise ValueError(f"vertices must be (V, 3) and faces (F, 3) with F > 0, got {v.shape} and {f.shape}")
     if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
@@ -94,23 +117,64 @@ def _geometry(scene_or_vf):
     return v, f, None
 
 
+def _host_array(value, name):
+    """Geometry is built on the host: any array (device ones too) as numpy."""
+    if dr.is_array_v(value):
+        return value.numpy()
+    if not isinstance(value, np.ndarray) and hasattr(value, "__dlpack__"):
+        try:
+            return np.from_dlpack(value)
+        except (RuntimeError, TypeError, BufferError):
+            return np.asarray(value.cpu() if hasattr(value, "cpu") else value)
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as e:  # ragged nested lists, say
+        raise ValueError(f"{name} must be an array of numbers: {e}") from None
+
+
+def _max_hits(value, rays: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"max_hits must be an integer >= 1, got {value!r}")
+    if value < 1:
+        raise ValueError(f"max_hits must be >= 1, got {value}")
+    if rays * int(value) > _MAX_LANES:
+        raise ValueError(f"max_hits={value} for {rays:,} rays needs {rays * int(value):,} hit slots, more than "
+                         f"the {_MAX_LANES:,} a Dr.Jit array holds; trace fewer rays per call or lower max_hits")
+    return int(value)
+
+
+def _flag(value, name) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 class HitQuery:
-    """A grid and device data built once for repeated ``run`` calls on the same geometry."""
+    """A grid and device data built once for repeated ``run`` calls on the same geometry.
+
+    scene_or_vf: a Scene or (vertices (V, 3), faces (F, 3)); intersector: a name of
+    ``gridrt.intersectors.NAMES`` (default ``watertight``); grid: a grid spec; backend: 'llvm' |
+    'cuda' | None; precision: 'fp16' | 'fp32' | 'fp64'; storage: a name of
+    ``gridrt.layout.STORAGES``; skip_empty: see ``Traverser``; freeze: replay a recorded kernel
+    on calls with the same ray count, mode and options (False: trace every call).
+    """
 
     def __init__(self, scene_or_vf, intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32",
-                 storage="gather", skip_empty=None):
+                 storage="gather", skip_empty=None, freeze=True):
         from .grid import build_grid
         from .layout import STORAGES, Types
         from .scene import Material
-        from .traverse import GridConstants, Traverser
+        from .traverse import TESTS_PER_ITERATION, GridConstants, Traverser
 
         v, f, scene = _geometry(scene_or_vf)
         isect.get(intersector)
         if not isinstance(storage, str) or storage not in STORAGES:
             raise ValueError(f"unknown storage {storage!r}; choose one of {', '.join(STORAGES)}")
         self.backend = _backend.resolve(backend)
-        self.types = Types.of(_backend.array_module(self.backend), precision)
+        self.m = _backend.array_module(self.backend)
+        self.types = Types.of(self.m, precision)
         self.precision = precision
+        self.intersector = intersector
         self.grid = build_grid(v, f, grid)
         if scene is None:
             # Storage wants materials; a plain triangle soup is opaque.
@@ -118,94 +182,226 @@ class HitQuery:
             scene = Scene(np.asarray(v, np.float32), np.asarray(f, np.int32), [Material()], 0,
                           Camera([0, 0, 1], [0, 0, 0]), grid=1)
         self.storage = STORAGES[storage](scene, self.grid, self.types)
-        self.traverser = Traverser(self.storage, GridConstants.of(self.grid, self.types, GridConstants.opaque(self.grid, self.types)), intersector,
-                                   skip_empty)
+        self.skip_empty = skip_empty
+        self._per_iteration = TESTS_PER_ITERATION[self.backend]
+        self._opaque_grid = GridConstants.opaque(self.grid, self.types)
+        self.traverser = Traverser(self.storage, GridConstants.of(self.grid, self.types, self._opaque_grid),
+                                   intersector, skip_empty, self._per_iteration)
+        # As frames: CUDA hardware textures freeze unless GRIDRT_FREEZE_CUDA_TEXTURES=0 (gridrt.render).
+        from .render import FREEZE_CUDA_TEXTURES
+        self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not (self.backend == "cuda" and storage == "texture"))
+        self._kernel = dr.freeze(self._trace, limit=16, warn_after=10**6) if self.frozen else self._trace
+        self._recorded = set()
 
+    # -- rays in ---------------------------------------------------------------------------------
     def device_rays(self, origins, directions):
-        """(R, 3) numpy origins and directions as evaluated device Vec3s of this query's precision,
-        ready for repeated ``traverser`` calls (a benchmark times the query alone)."""
-        import drjit as dr
-        O, D = self._upload(*_as_rays(origins, directions))
+        """(R, 3) origins and directions (numpy or device arrays) as evaluated device Vec3s of this
+        query's precision, ready for repeated ``traverser`` calls (a benchmark times the query alone)."""
+        o, d, _ = self._rays(origins, directions)
+        O, D = self._vec3(o), self._vec3(d)
         dr.eval(O, D)
         return O, D
 
-    def _upload(self, o, d):
+    def _rays(self, origins, directions):
+        o, src = arrays.incoming(origins, "origins", self.m, (None, 3))
+        d, dsrc = arrays.incoming(directions, "directions", self.m, (None, 3))
+        if src != dsrc:
+            raise ValueError(f"origins ({src.framework}, {src.device}) and directions ({dsrc.framework}, "
+                             f"{dsrc.device}) must come from the same framework and device")
+        n, nd = _rows(o), _rows(d)
+        if n != nd:
+            raise ValueError(f"origins {_shape(o)} and directions {_shape(d)} must have the same shape")
+        if n > _MAX_LANES:
+            raise ValueError(f"{n:,} rays are more than the {_MAX_LANES:,} one call can trace; split them")
+        if src is arrays.NUMPY:
+            o, d = self._upload(o), self._upload(d)
+        return o, d, src
+
+    def _upload(self, a):
+        """(R, 3) numpy as a Vec3 of the query's precision, one contiguous column per component
+        (the kernel then reads them with packet loads, not gathers)."""
         t = self.types
         npf = np.float64 if self.precision == "fp64" else np.float32
         with np.errstate(all="ignore"):  # coordinates beyond the precision's range become inf
-            return tuple(t.Vec3(*[t.Float(np.ascontiguousarray(x[:, a], npf)) for a in range(3)]) for x in (o, d))
+            return t.Vec3(*[t.Float(np.ascontiguousarray(a[:, k], npf)) for k in range(3)])
 
-    def run(self, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16) -> Hits:
-        import drjit as dr
-        if mode not in MODES:
+    def _bound(self, value, name, n, src):
+        """tmin / tmax: a number, or an (R,) array from the rays' framework and device."""
+        if isinstance(value, (bool, np.bool_)) or value is None or isinstance(value, str):
+            raise ValueError(f"{name} must be a number or an (R,) array, got {value!r}")
+        if isinstance(value, (int, float, np.integer, np.floating)):
+            return dr.opaque(self.types.Float, float(value))
+        if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.ndim == 0):
+            value = np.asarray(value)
+            if value.ndim == 0:
+                return dr.opaque(self.types.Float, float(value))
+        a, asrc = arrays.incoming(value, name, self.m, (n,))
+        if asrc is arrays.NUMPY:
+            with np.errstate(all="ignore"):
+                return self.types.Float(np.ascontiguousarray(a, np.float64 if self.precision == "fp64" else np.float32))
+        if asrc.device != src.device:
+            raise ValueError(f"{name} is on {asrc.device}, the rays on {src.device}")
+        return self.types.Float(a.array if dr.is_tensor_v(a) else a)
+
+    def _vec3(self, a):
+        """An (R, 3) tensor or Dr.Jit 3-vector as this query's Vec3 (the gathers fuse into the kernel)."""
+        V, F = self.types.Vec3, self.types.Float
+        if not dr.is_tensor_v(a):
+            return V(*(F(a[k]) for k in range(3)))
+        flat = a.array
+        i = dr.arange(self.m.UInt32, dr.width(flat) // 3)
+        return V(*(F(dr.gather(type(flat), flat, 3 * i + k)) for k in range(3)))
+
+    # -- the query -------------------------------------------------------------------------------
+    def run(self, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16, normals=False,
+            points=False, max_bytes=None) -> Hits:
+        """Trace R rays; see ``intersect``. Returns ``Hits`` in the rays' framework and device."""
+        if not isinstance(mode, str) or mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
-        o, d = _as_rays(origins, directions)
-        tmin = _number(tmin, "tmin")
-        tmax = _number(tmax, "tmax")
-        n = len(o)
-        if mode == "all":
-            max_hits = _max_hits(max_hits, n)
+        normals, points = _flag(normals, "normals"), _flag(points, "points")
+        if mode == "any" and (normals or points):
+            raise ValueError("normals and points need mode 'first' or 'all': mode 'any' finds no particular hit")
+        o, d, src = self._rays(origins, directions)
+        n = _rows(o)
+        lo = self._bound(tmin, "tmin", n, src)
+        hi = self._bound(tmax, "tmax", n, src)
+        max_hits = _max_hits(max_hits, n) if mode == "all" else 1
+        need = query_bytes(n, mode, max_hits, self.precision, normals, points, host_copy=src.device == "cpu"
+                           or src.framework == "numpy")
+        budget = memory_budget(self.backend) if max_bytes is None else int(max_bytes)
+        if need > budget:
+            raise QueryMemoryError(
+                f"mode {mode!r} with max_hits={max_hits:,} for {n:,} rays needs about {need / 2**20:,.0f} MiB, "
+                f"more than the budget of {budget / 2**20:,.0f} MiB ({'max_bytes' if max_bytes is not None else f'{MEMORY_FRACTION:g} of the memory available'}); "
+                "trace fewer rays per call, lower max_hits or pass a larger max_bytes")
         if n == 0:
-            shape = (0, max_hits) if mode == "all" else (0,)
-            return Hits(np.zeros(0, bool), np.zeros(shape, np.float32), np.zeros(shape, np.int32),
-                        np.zeros(shape, np.float32), np.zeros(shape, np.float32),
-                        np.zeros(0, np.int32) if mode == "all" else None)
-        O, D = self._upload(o, d)
-        ok = not (np.isnan(tmin) or np.isnan(tmax))
-        if mode == "first":
-            hit, th, tri, u, v = self.traverser.closest(O, D, tmin, tmax, ok)
-            dr.eval(hit, th, tri, u, v)
-            tri = tri.numpy().astype(np.int64)
-            tri[tri == 0xFFFFFFFF] = -1
-            return Hits(hit.numpy(), th.numpy().astype(np.float32), tri.astype(np.int32),
-                        u.numpy().astype(np.float32), v.numpy().astype(np.float32))
-        if mode == "any":
-            hit = self.traverser.occluded(O, D, tmin, tmax, ok).numpy()
-            return Hits(hit, np.full(n, np.inf, np.float32), np.full(n, -1, np.int32),
-                        np.zeros(n, np.float32), np.zeros(n, np.float32))
-        return self._all(O, D, tmin, tmax, ok, n, max_hits)
+            out = self._empty(mode, max_hits, normals, points)
+        else:
+            inputs = {"o": o, "d": d, "tmin": lo, "tmax": hi, "storage": self.storage, "grid": self._opaque_grid,
+                      "n": n, "mode": mode, "max_hits": max_hits, "normals": normals, "points": points}
+            out = self._call(inputs)
+        return Hits(**{k: arrays.outgoing(v, src) if v is not None else None for k, v in out.items()})
 
-    def _all(self, O, D, tmin, tmax, ok, n, max_hits):
-        import drjit as dr
-        t, m = self.types, self.types.m
-        capacity = max_hits
-        while True:
-            bt = dr.full(t.Float, dr.inf, n * capacity)
-            btri = dr.full(m.UInt32, 0xFFFFFFFF, n * capacity)
-            bu = dr.zeros(t.Float, n * capacity)
-            bv = dr.zeros(t.Float, n * capacity)
-            cnt = dr.zeros(m.UInt32, n)
-            self.traverser.collect(O, D, tmin, tmax, bt, btri, bu, bv, cnt, capacity, ok)
-            dr.eval(bt, btri, bu, bv, cnt)
-            counts = cnt.numpy()
-            if counts.max(initial=0) <= capacity:
-                break
-            capacity = int(counts.max())  # rare: keep every crossing, then the closest max_hits
-        tt = bt.numpy().reshape(n, capacity).astype(np.float32)
-        tri = btri.numpy().reshape(n, capacity).astype(np.int64)
-        uu = bu.numpy().reshape(n, capacity).astype(np.float32)
-        vv = bv.numpy().reshape(n, capacity).astype(np.float32)
-        order = np.argsort(tt, axis=1, kind="stable")[:, :max_hits]
-        take = lambda a: np.take_along_axis(a, order, axis=1)
-        tt, tri, uu, vv = take(tt), take(tri), take(uu), take(vv)
-        tri[tri == 0xFFFFFFFF] = -1
-        if capacity < max_hits:
-            pad = max_hits - capacity
-            tt = np.pad(tt, ((0, 0), (0, pad)), constant_values=np.inf)
-            tri = np.pad(tri, ((0, 0), (0, pad)), constant_values=-1)
-            uu = np.pad(uu, ((0, 0), (0, pad)))
-            vv = np.pad(vv, ((0, 0), (0, pad)))
-        return Hits(counts > 0, tt, tri.astype(np.int32), uu, vv, counts.astype(np.int32))
+    def _call(self, inputs):
+        # As in Renderer: no garbage collection while a frozen function records (freeing another
+        # object's device data would enqueue work the recording cannot hold).
+        key = tuple(inputs[k] for k in ("n", "mode", "max_hits", "normals", "points"))
+        enabled = gc.isenabled()
+        if key not in self._recorded:
+            gc.collect()
+        gc.disable()
+        try:
+            out = self._kernel(inputs)
+            dr.eval(out)
+        finally:
+            if enabled:
+                gc.enable()
+        self._recorded.add(key)
+        return out
+
+    def _trace(self, inputs) -> dict:
+        """The whole query as one function of its inputs (what ``dr.freeze`` records): the rays, the
+        bounds, the storage (a Dr.Jit PyTree) and the grid's device constants, and as Python values
+        the ray count, mode and options (a change of which records anew)."""
+        from .traverse import INVALID, GridConstants, Traverser
+        t, m = self.types, self.m
+        F, I = t.Float, m.Int32
+        storage = inputs["storage"]
+        tr = Traverser(storage, GridConstants.of(self.grid, t, inputs["grid"]), self.intersector, self.skip_empty,
+                       self._per_iteration)
+        O, D = self._vec3(inputs["o"]), self._vec3(inputs["d"])
+        tmin, tmax = inputs["tmin"], inputs["tmax"]
+        ok = ~(dr.isnan(tmin) | dr.isnan(tmax))
+        n, mode, k = inputs["n"], inputs["mode"], inputs["max_hits"]
+        out = {}
+        if mode == "any":
+            out["hit"] = tr.occluded(O, D, tmin, tmax, ok)
+            out.update(t=dr.full(F, dr.inf, n), tri=dr.full(I, -1, n), u=dr.zeros(F, n), v=dr.zeros(F, n))
+            return out
+        if mode == "first":
+            hit, th, tri, u, v = tr.closest(O, D, tmin, tmax, ok)
+            out.update(hit=hit, t=th, tri=dr.select(hit, I(tri), -1), u=u, v=v)
+        else:
+            th = dr.full(F, dr.inf, n * k)
+            tri = dr.full(m.UInt32, INVALID, n * k)
+            u, v = dr.zeros(F, n * k), dr.zeros(F, n * k)
+            count = dr.zeros(m.UInt32, n)
+            tr.collect(O, D, tmin, tmax, th, tri, u, v, count, k, ok)
+            out.update(hit=count > 0, t=self._tensor(th, (n, k)), tri=self._tensor(dr.select(tri != INVALID, I(tri), -1),
+                                                                                   (n, k)),
+                       u=self._tensor(u, (n, k)), v=self._tensor(v, (n, k)), count=I(count))
+            hit = tri != INVALID
+        shape = (n, 3) if mode == "first" else (n, k, 3)
+        if inputs["normals"] or inputs["points"]:
+            safe = dr.select(hit, tri, 0)
+            v0, v1, v2 = storage.triangle(safe, hit)
+            if inputs["normals"]:
+                nrm = dr.normalize(dr.cross(v1 - v0, v2 - v0))
+                out["normal"] = self._interleave(dr.select(hit, nrm, 0), shape)
+            if inputs["points"]:
+                # From the barycentrics, in double: the point lies on the triangle to the precision
+                # of its coordinates (o + t d would carry t's rounding times the ray's length).
+                V64 = dr.float64_array_t(t.Vec3)
+                U64 = dr.float64_array_t(F)
+                uu, vv = U64(u), U64(v)
+                p = V64(v0) * (1.0 - uu - vv) + V64(v1) * uu + V64(v2) * vv
+                out["point"] = self._interleave(dr.select(hit, t.Vec3(p), 0), shape)
+        return out
+
+    def _tensor(self, flat, shape):
+        return dr.tensor_t(type(flat))(flat, shape=shape)
+
+    def _interleave(self, vec, shape):
+        """A Vec3 of N lanes as an (..., 3) tensor of N rows."""
+        F = self.types.Float
+        count = dr.width(vec)
+        flat = dr.zeros(F, 3 * count)
+        i = dr.arange(self.m.UInt32, count)
+        for c in range(3):
+            dr.scatter(flat, vec[c], 3 * i + c)
+        return dr.tensor_t(F)(flat, shape=shape)
+
+    def _empty(self, mode, max_hits, normals, points) -> dict:
+        t, m = self.types, self.m
+        shape = (0, max_hits) if mode == "all" else (0,)
+        TF, TI = dr.tensor_t(t.Float), m.TensorXi
+        zf = lambda s: TF(dr.zeros(t.Float, 0), shape=s)
+        out = {"hit": m.Bool(), "t": zf(shape), "tri": TI(dr.zeros(m.Int32, 0), shape=shape), "u": zf(shape),
+               "v": zf(shape)}
+        if mode != "all":
+            out.update(t=t.Float(), tri=m.Int32(), u=t.Float(), v=t.Float())
+        else:
+            out["count"] = m.Int32()
+        vshape = (0, 3) if mode != "all" else (0, max_hits, 3)
+        out["normal"] = zf(vshape) if normals else None
+        out["point"] = zf(vshape) if points else None
+        return out
+
+
+def _rows(a) -> int:
+    """Rays in an (R, 3) numpy array or tensor, or in a Dr.Jit 3-vector."""
+    return a.shape[0] if isinstance(a, np.ndarray) or dr.is_tensor_v(a) else dr.width(a)
+
+
+def _shape(a):
+    return tuple(a.shape) if isinstance(a, np.ndarray) or dr.is_tensor_v(a) else (dr.width(a), 3)
 
 
 def intersect(scene_or_vf, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16,
-              intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32") -> Hits:
+              intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32", normals=False,
+              points=False, max_bytes=None) -> Hits:
     """Trace rays against a scene (or a (vertices (V,3), faces (F,3)) pair) through a uniform grid.
 
-    origins, directions: (R, 3); directions need not be unit (t is in units of the direction).
-    A hit needs tmin <= t <= tmax; triangles are two-sided; rays with NaN/Inf components miss.
+    origins, directions: (R, 3) arrays (numpy, Dr.Jit, or any ``__dlpack__`` /
+    ``__cuda_array_interface__`` array on the backend's device); the hits come back in the same
+    framework on the same device (see ``Hits``). Directions need not be unit (t is in units of the
+    direction). tmin, tmax: numbers or (R,) arrays; a hit needs tmin <= t <= tmax. Triangles are
+    two-sided; rays with NaN/Inf components, or starting absurdly far from the geometry
+    (``gridrt.traverse.FAR_CELLS``), miss.
     mode: 'first' (closest hit), 'any' (occlusion only), 'all' (every hit up to max_hits, by t).
+    normals, points: also return the geometric normal and the hit point. max_bytes: the memory
+    budget of the results (default ``memory_budget``); a larger need is a ``QueryMemoryError``.
     Build the grid once with ``HitQuery`` when tracing the same geometry repeatedly.
     """
     return HitQuery(scene_or_vf, intersector, grid, backend, precision).run(
-        origins, directions, tmin, tmax, mode, max_hits)
+        origins, directions, tmin, tmax, mode, max_hits, normals, points, max_bytes)

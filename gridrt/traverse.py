@@ -26,6 +26,11 @@ TESTS_PER_ITERATION = {"llvm": 2, "cuda": 1}
 Two on the CPU: frames 1.00-1.06x and primary rays 1.00-1.08x side by side
 (``benchmarks/bench_traversal.py --knob tests``; three or four gained less); one on CUDA, the
 configuration measured there."""
+FAR_CELLS = 2.0**49
+"""Rays starting further than this many cells, on one axis, from the grid's box miss in every
+query. Double precision (the DDA's) places such a ray's points near the grid only to within a
+sixteenth of a cell or worse: its hits are rounding noise, and closest hit (any triangle of the
+cells visited) and all hits (each crossing in the cell that holds its point) would disagree."""
 SAME_CROSSING = 1e-6
 """Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
 
@@ -102,7 +107,8 @@ class Traverser:
         from the origin (or starting far from the grid) would place its cell walls off by a good
         fraction of a cell, and the DDA would skip the cells the build put its triangles in.
         ``tnext`` is relative to ``tbase`` (the entry t) for the same reason: stepping then works
-        on distances of the order of the grid, not of the ray's origin.
+        on distances of the order of the grid, not of the ray's origin. A ray starting more than
+        ``FAR_CELLS`` cells from the grid's box misses (see there).
         """
         t, gc = self.t, self.gc
         F, m = t.Float, t.m
@@ -115,8 +121,10 @@ class Traverser:
         orel = [o64[a] - lo[a] for a in range(3)]
         inv = [dr.rcp(d64[a]) for a in range(3)]
         near, far = [], []
+        remote = m.Bool(False)
         for a in range(3):
             ext = cell_size[a] * gc.res[a]
+            remote |= dr.maximum(-orel[a], orel[a] - ext) > FAR_CELLS * cell_size[a]
             ta = -orel[a] * inv[a]
             tb = (ext - orel[a]) * inv[a]
             inside = (orel[a] >= 0) & (orel[a] <= ext)
@@ -126,7 +134,7 @@ class Traverser:
         t0 = dr.maximum(dr.maximum(F64(tmin), near[0]), dr.maximum(near[1], near[2]))
         t1 = dr.minimum(dr.minimum(F64(tmax), far[0]), dr.minimum(far[1], far[2]))
         finite = dr.all(dr.isfinite(o)) & dr.all(dr.isfinite(d)) & dr.any(d != 0)
-        ok = m.Bool(active) & finite & (t0 <= t1)
+        ok = m.Bool(active) & finite & ~remote & (t0 <= t1)
         cell, tnext, tdelta, step = [], [], [], []
         for a in range(3):
             n = gc.res[a]
@@ -143,6 +151,13 @@ class Traverser:
             step.append(dr.select(pos, 1, dr.select(neg, -1, 0)))
         V = t.Vec3
         return (ok, F(tmin), F(tmax), m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step), F(t0))
+
+    def _bounds(self, tmin, tmax):
+        """The [tmin, tmax] hits are tested against, as Floats. tmax is capped at the largest finite
+        value: a distance that overflowed to inf is no hit (else 'any' would see a hit that 'first',
+        which wants t below its best so far, cannot)."""
+        F = self.t.Float
+        return F(tmin), dr.minimum(F(tmax), dr.largest(F))
 
     def _cell_index(self, c):
         nx, ny = self.gc.res[0], self.gc.res[1]
@@ -213,7 +228,7 @@ class Traverser:
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         # Hits are accepted over the caller's [tmin, tmax], not the grid-clipped [t0, t1]: a
         # triangle in a face of the grid box lies within rounding of t0 or t1.
-        lo_t, hi_t = F(tmin), F(tmax)
+        lo_t, hi_t = self._bounds(tmin, tmax)
         best_t = F(dr.inf)
         best_tri = m.UInt32(INVALID)
         best_u = F(0)
@@ -254,7 +269,7 @@ class Traverser:
         m, F = self.t.m, self.t.Float
         ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
-        lo_t, hi_t = F(tmin), F(tmax)
+        lo_t, hi_t = self._bounds(tmin, tmax)
         blocked = m.Bool(False)
         k, end = self.s.cell(self._cell_index(cell), search)
         while search:
@@ -308,7 +323,7 @@ class Traverser:
         F = t.Float
         ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
-        lo_t, hi_t = F(tmin), F(tmax)
+        lo_t, hi_t = self._bounds(tmin, tmax)
         trans = F(1.0)
         last_t = F(-dr.inf)
         while search:
@@ -329,31 +344,65 @@ class Traverser:
             search &= (t_exit <= t1) & inside
         return trans
 
+    def _make_room(self, bufs, base, j, th):
+        """Shift the entries before free slot j whose t exceeds th one slot up; returns the slot
+        that th belongs in. bufs: the (t, tri, u, v) buffers; base: the ray's first slot."""
+        F = self.t.Float
+        out_t = bufs[0]
+
+        def body(j, moving):
+            at = base + j
+            moving &= dr.gather(F, out_t, at - 1, moving) > th
+            for buf in bufs:
+                dr.scatter(buf, dr.gather(type(buf), buf, at - 1, moving), at, moving)
+            j = dr.select(moving, j - 1, j)
+            return j, moving & (j > 0)
+
+        j, _ = dr.while_loop((j, j > 0), lambda j, moving: moving, body, labels=("j", "moving"))
+        return j
+
     @dr.syntax
     def collect(self, o, d, tmin, tmax, out_t, out_tri, out_u, out_v, counts, capacity: int, active=True):
-        """Every crossing in [tmin, tmax], written unordered into per-ray slots.
+        """The ``capacity`` closest crossings in [tmin, tmax], ordered by t, in per-ray slots.
 
-        out_*: flat (R * capacity,) buffers; counts: (R,) UInt32 zeros, incremented per crossing
-        (it may exceed capacity: the caller then retries with more room).
+        out_*: flat (R * capacity,) buffers, ray r's slots at [r * capacity, (r + 1) * capacity),
+        filled in advance with the padding (t inf, tri INVALID); counts: (R,) UInt32, set to the
+        number of crossings of each ray (which may exceed capacity).
+
+        Each crossing is inserted at its place as it is found, the farthest dropped once the slots
+        are full. Cells come front to back, so a crossing rarely moves past more than the few found
+        before it in the same cell.
         """
         t, m = self.t, self.t.m
         F = t.Float
         ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
-        lo_t, hi_t = F(tmin), F(tmax)
+        lo_t, hi_t = self._bounds(tmin, tmax)
         idx = dr.arange(m.UInt32, dr.width(search))
+        base = idx * capacity
+        # Buffers read back while they are written must be real memory, not literals (the padding
+        # created by dr.full would be folded into the gathers).
+        dr.make_opaque(out_t, out_tri, out_u, out_v)
+        total = m.UInt32(0)
+        kept = m.UInt32(0)
         while search:
             start, end = self.s.cell(self._cell_index(cell), search)
             k = m.UInt32(start)
             while search & (k < end):
                 tri, th, u, v, own = self._crossing(ray, cell, k, search, lo_t, hi_t)
-                slot = dr.scatter_inc(counts, idx, own)
-                keep = own & (slot < capacity)
-                j = idx * capacity + slot
-                dr.scatter(out_t, th, j, keep)
-                dr.scatter(out_tri, tri, j, keep)
-                dr.scatter(out_u, u, j, keep)
-                dr.scatter(out_v, v, j, keep)
+                if own:
+                    total += 1
+                    full = kept == capacity
+                    take = ~full | (th < dr.gather(F, out_t, base + (capacity - 1), full))
+                    if take:
+                        j = dr.select(full, capacity - 1, kept)
+                        kept = dr.minimum(kept + 1, capacity)
+                        j = self._make_room((out_t, out_tri, out_u, out_v), base, j, th)
+                        dr.scatter(out_t, th, base + j)
+                        dr.scatter(out_tri, tri, base + j)
+                        dr.scatter(out_u, u, base + j)
+                        dr.scatter(out_v, v, base + j)
                 k += 1
             t_exit, cell, tnext, inside = self._advance(tbase, cell, tnext, tdelta, step, self._reach(start, end))
             search &= (t_exit <= t1) & inside
+        dr.scatter(counts, total, idx)
