@@ -218,12 +218,17 @@ class HitQuery:
         return o, d, src
 
     def _upload(self, a):
-        """(R, 3) numpy as a Vec3 of the query's precision, one contiguous column per component
-        (the kernel then reads them with packet loads, not gathers)."""
+        """(R, 3) or (R,) numpy as a Vec3 or Float of the query's precision, one contiguous column
+        per component (read with packet loads, not gathers). The columns are 64-byte aligned: LLVM
+        maps numpy memory as it is, and a frozen kernel recorded on aligned columns would be
+        recorded again for unaligned ones."""
+        from .layout import _aligned
         t = self.types
         npf = np.float64 if self.precision == "fp64" else np.float32
         with np.errstate(all="ignore"):  # coordinates beyond the precision's range become inf
-            return t.Vec3(*[t.Float(np.ascontiguousarray(a[:, k], npf)) for k in range(3)])
+            if a.ndim == 1:
+                return t.Float(_aligned(a, npf))
+            return t.Vec3(*[t.Float(_aligned(a[:, k], npf)) for k in range(3)])
 
     def _bound(self, value, name, n, src):
         """tmin / tmax: a number, or an (R,) array from the rays' framework and device."""
@@ -237,8 +242,7 @@ class HitQuery:
                 return dr.opaque(self.types.Float, float(value))
         a, asrc = arrays.incoming(value, name, self.m, (n,))
         if asrc is arrays.NUMPY:
-            with np.errstate(all="ignore"):
-                return self.types.Float(np.ascontiguousarray(a, np.float64 if self.precision == "fp64" else np.float32))
+            return self._upload(a)
         if asrc.device != src.device:
             raise ValueError(f"{name} is on {asrc.device}, the rays on {src.device}")
         return self.types.Float(a.array if dr.is_tensor_v(a) else a)
