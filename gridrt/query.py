@@ -270,8 +270,7 @@ class HitQuery:
         lo = self._bound(tmin, "tmin", n, src)
         hi = self._bound(tmax, "tmax", n, src)
         max_hits = _max_hits(max_hits, n) if mode == "all" else 1
-        need = query_bytes(n, mode, max_hits, self.precision, normals, points, host_copy=src.device == "cpu"
-                           or src.framework == "numpy")
+        need = query_bytes(n, mode, max_hits, self.precision, normals, points, host_copy=src is arrays.NUMPY)
         budget = memory_budget(self.backend) if max_bytes is None else int(max_bytes)
         if need > budget:
             raise QueryMemoryError(

@@ -10,9 +10,9 @@ both frozen (``Reference.render(frozen=True)``: recorded once, then replayed; it
 to equal the traced one bit for bit) and traced anew; and Mitsuba's casting alone: the integrator's
 ``trace`` of the sensor's pixel-centre rays, frozen, without the sampler, the film and its
 development. Every frame ends with the image in a numpy array on both sides.
-Then closest-hit Mrays/s of gridrt's ``HitQuery`` (Möller–Trumbore, gathers) and of Mitsuba's
-``ray_intersect_preliminary`` on the same primary rays, both with the rays already on the device,
-also in turn. Also the gridrt frame's wall time over the sum of its kernels' times.
+Then closest-hit Mrays/s of gridrt's ``HitQuery.run`` (its default, watertight intersector,
+gathers, its frozen kernel replayed) and of Mitsuba's ``ray_intersect_preliminary`` on the same
+primary rays, both with the rays already on the device, also in turn. Also the gridrt frame's wall time over the sum of its kernels' times.
 """
 from __future__ import annotations
 
@@ -113,13 +113,14 @@ def hit_rates(scene, backend: str, frames: int, warmup: int) -> dict:
     from harness import embree_ref
 
     o, d = scene.camera.primary_rays()
-    # HitQuery's own storage (gathers): textures are the slower storage on both machines.
-    q = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend)
-    O, D = q.device_rays(o, d)
+    # HitQuery as a user calls it: its default intersector and storage (gathers: textures are the
+    # slower storage on both machines), rays and hits on the device.
+    q = gridrt.HitQuery(scene, grid=scene.grid, backend=backend)
+    O, D = q.m.TensorXf(o), q.m.TensorXf(d)
 
     def gr():
-        res = q.traverser.closest(O, D)
-        dr.eval(res)
+        h = q.run(O, D)
+        dr.eval(h.hit, h.t, h.tri, h.u, h.v)
         dr.sync_thread()
     mref = embree_ref.MitsubaReference(scene, variant=f"{backend}_ad_rgb")
     mi = embree_ref.mitsuba_timer(mref, o, d, resident=True)

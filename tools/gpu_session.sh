@@ -16,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device cluster} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device cluster query query_arrays} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -56,6 +56,10 @@ step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
 # a small ablation in-process, through `--cluster local` (one worker per card), in-process again:
 # same keys and images, fps within the serial runs' noise (needs dask and distributed in .whl)
 step cluster 150 python3 tools/cluster_check.py --backend cuda --out "$work/cluster" --json "$work/cluster.json"
+# HitQuery: frozen wall per call against kernel time for 1.2M rays on the device (target <= 1.2x),
+# watertight against moller; then CUDA arrays in and out (Dr.Jit, DLPack, __cuda_array_interface__)
+step query 60 python3 benchmarks/bench_query.py --backend cuda --out "$work/query.cuda.txt"
+step query_arrays 30 python3 tools/check_query_cuda.py --out "$work/query_arrays.cuda.txt"
 # tables last: it stops starting measurements in time to write what it has (the next run resumes)
 step tables 560 python3 -m harness tables --backend cuda --force --no-progress \
   --max-seconds $(( deadline - $(date +%s) - 60 ))
