@@ -273,3 +273,15 @@ def test_normals_and_points(soup):
     a = q.run(o, d, mode="all", max_hits=3, normals=True, points=True)
     assert a.normal.shape == (len(o), 3, 3) and np.array_equal(a.normal[:, 0], h.normal)
     assert np.array_equal(a.point[:, 0], h.point)
+
+
+def test_a_small_box_seen_through_its_face_diagonal():
+    """A 1 mm box from 10 m, through the centre of a face: the ray runs along the diagonal edge
+    the face's two triangles share, which the classic test let through."""
+    import trimesh
+    box = trimesh.creation.box(extents=(1e-3, 1e-3, 1e-3))
+    V, F = np.asarray(box.vertices, np.float32), np.asarray(box.faces, np.int32)
+    o, d = np.float32([[0, 0, -10], [0, 0, 10], [-10, 0, 0]]), np.float32([[0, 0, 1], [0, 0, -1], [1, 0, 0]])
+    h = gridrt.intersect((V, F), o, d, backend="llvm")
+    assert h.hit.all()
+    assert np.array_equal(h.t, np.float32(10 - 0.5 * np.float64(np.float32(1e-3))) * np.ones(3, np.float32))
