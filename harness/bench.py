@@ -10,9 +10,14 @@ both frozen (``Reference.render(frozen=True)``: recorded once, then replayed; it
 to equal the traced one bit for bit) and traced anew; and Mitsuba's casting alone: the integrator's
 ``trace`` of the sensor's pixel-centre rays, frozen, without the sampler, the film and its
 development. Every frame ends with the image in a numpy array on both sides.
-Then closest-hit Mrays/s of gridrt's ``HitQuery.run`` (its default, watertight intersector,
-gathers, its frozen kernel replayed) and of Mitsuba's ``ray_intersect_preliminary`` on the same
-primary rays, both with the rays already on the device, also in turn. Also the gridrt frame's wall time over the sum of its kernels' times.
+Every contender's kernel time is kept beside its wall time (the sum of the call's
+``dr.kernel_history`` entries: Dr.Jit kernels, and on CUDA OptiX launches), so frames and casts
+compare both ways: wall against wall, kernels against kernels.
+Then closest hits on the scene's primary rays at each of ``--hit-sizes`` (default 640x480 and
+1920x1080), the rays already on the device: gridrt's ``HitQuery.run`` as a user calls it (its
+default, watertight intersector, gathers, its frozen kernel replayed) against Mitsuba's
+``ray_intersect_preliminary`` (coherent, as for camera rays; frozen too), in turn: Mrays/s from
+wall time per call and from kernel time.
 """
 from __future__ import annotations
 
@@ -30,13 +35,26 @@ PAPER_SCENES = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V", "Dist_I", "Dist
                 "Alexandra", "Bunny", "Dragon", "Buddha")
 
 
-def _wall(fn):
-    """fn as a ``time_interleaved`` contender: {'wall': seconds of one call, 'kernel': None}."""
+def _timed(fn):
+    """fn as a ``time_interleaved`` contender: {'wall': seconds of one call (fn must finish its
+    work before returning), 'kernel': the seconds of the kernels it launched, None if none}."""
+    import drjit as dr
+
     def timed():
-        t0 = time.perf_counter()
-        fn()
-        return {"wall": time.perf_counter() - t0, "kernel": None}
+        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+            dr.kernel_history()  # drop older entries
+            t0 = time.perf_counter()
+            fn()
+            wall = time.perf_counter() - t0
+            hist = dr.kernel_history()
+        kernel = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
+        return {"wall": wall, "kernel": kernel if hist else None}
     return timed
+
+
+def _median(timing: dict, key: str):
+    """The median of a ``time_interleaved`` figure ('wall_s' or 'kernel_s'), None if not taken."""
+    return (timing.get(key) or {}).get("median")
 
 
 def _cast_frame(mi_scene, integrator, width: int, height: int, n: int):
@@ -94,39 +112,78 @@ def frames(scene, backend: str, variant: str, frames: int, warmup: int) -> dict:
         last["img"] = r.render()
         return {"wall": time.perf_counter() - t0, "kernel": r.stats["kernel_seconds"]}
 
-    timed = time_interleaved({"gridrt": gridrt_frame, "frozen": _wall(lambda: ref.render(frozen=True)),
-                              "traced": _wall(ref.render), "cast": _wall(cast)}, Protocol(warmup, frames))
-    med = {k: v["wall_s"]["median"] for k, v in timed.items()}
-    return {"gridrt_frame_s": med["gridrt"], "gridrt_kernel_s": timed["gridrt"]["kernel_s"]["median"],
+    timed = time_interleaved({"gridrt": gridrt_frame, "frozen": _timed(lambda: ref.render(frozen=True)),
+                              "traced": _timed(ref.render), "cast": _timed(cast)}, Protocol(warmup, frames))
+    med = {k: _median(v, "wall_s") for k, v in timed.items()}
+    kern = {k: _median(v, "kernel_s") for k, v in timed.items()}
+    return {"gridrt_frame_s": med["gridrt"], "gridrt_kernel_s": kern["gridrt"],
             "gridrt_frozen": r.frozen, "mitsuba_frozen_s": med["frozen"], "mitsuba_traced_s": med["traced"],
-            "mitsuba_cast_s": med["cast"], "grid": list(r.grid.stats.resolution),
+            "mitsuba_cast_s": med["cast"], "mitsuba_frozen_kernel_s": kern["frozen"],
+            "mitsuba_cast_kernel_s": kern["cast"], "grid": list(r.grid.stats.resolution),
             "psnr_srgb_vs_mitsuba": float(metrics.psnr_srgb(last["img"], mi_img)),
             "mitsuba_cast_max_abs": float(np.max(np.abs(cast_img - mi_img)))}
 
 
-def hit_rates(scene, backend: str, frames: int, warmup: int) -> dict:
-    """Closest-hit Mrays/s of gridrt and Mitsuba on the scene's primary rays, rays on the device,
-    timed in turn."""
+def _preliminary(mi_scene, ray):
+    """Mitsuba's closest hits of ``ray``: (t, prim_index, prim_uv), what gridrt's query returns."""
+    pi = mi_scene.ray_intersect_preliminary(ray, coherent=True)
+    return pi.t, pi.prim_index, pi.prim_uv
+
+
+def hit_rates(scene, backend: str, frames: int, warmup: int, sizes=((640, 480),)) -> dict:
+    """Closest hits of gridrt and Mitsuba on the scene's primary rays at each (width, height) of
+    ``sizes``, rays on the device, both calls frozen and timed in turn. Per size WxH the row gets
+    ``hits_WxH``: {'rays', 'gridrt_mrays', 'gridrt_kernel_mrays', 'mitsuba_mrays',
+    'mitsuba_kernel_mrays'} (from median wall and median kernel time per call)."""
+    import dataclasses
+
     import drjit as dr
 
     import gridrt
     from harness import embree_ref
 
-    o, d = scene.camera.primary_rays()
+    out = {}
     # HitQuery as a user calls it: its default intersector and storage (gathers: textures are the
     # slower storage on both machines), rays and hits on the device.
     q = gridrt.HitQuery(scene, grid=scene.grid, backend=backend)
-    O, D = q.m.TensorXf(o), q.m.TensorXf(d)
-
-    def gr():
-        h = q.run(O, D)
-        dr.eval(h.hit, h.t, h.tri, h.u, h.v)
-        dr.sync_thread()
     mref = embree_ref.MitsubaReference(scene, variant=f"{backend}_ad_rgb")
-    mi = embree_ref.mitsuba_timer(mref, o, d, resident=True)
-    timed = time_interleaved({"gridrt": _wall(gr), "mitsuba": _wall(mi)}, Protocol(warmup, frames))
-    return {"rays": len(o), "gridrt_mrays": len(o) / timed["gridrt"]["wall_s"]["median"] / 1e6,
-            "mitsuba_mrays": len(o) / timed["mitsuba"]["wall_s"]["median"] / 1e6}
+    cast = dr.freeze(_preliminary)
+    for w, h in sizes:
+        cam = dataclasses.replace(scene.camera, width=w, height=h)
+        o, d = cam.primary_rays()
+        O, D = q.m.TensorXf(o), q.m.TensorXf(d)
+        ray = mref.device_rays(o, d)
+
+        def gr():
+            h = q.run(O, D)
+            dr.eval(h.hit, h.t, h.tri, h.u, h.v)
+            dr.sync_thread()
+
+        def mt():
+            dr.eval(cast(mref.scene, ray))
+            dr.sync_thread()
+        timed = time_interleaved({"gridrt": _timed(gr), "mitsuba": _timed(mt)}, Protocol(warmup, frames))
+        rays = len(o)
+        rate = lambda seconds: rays / seconds / 1e6 if seconds else None  # noqa: E731
+        out[f"hits_{w}x{h}"] = {"rays": rays, **{f"{k}{kind}_mrays": rate(_median(timed[k], key))
+                                                for k in ("gridrt", "mitsuba")
+                                                for kind, key in (("", "wall_s"), ("_kernel", "kernel_s"))}}
+        if w == scene.camera.width and h == scene.camera.height or "rays" not in out:
+            main = out[f"hits_{w}x{h}"]
+            out.update(rays=rays, gridrt_mrays=main["gridrt_mrays"], mitsuba_mrays=main["mitsuba_mrays"])
+        del O, D, ray
+        gc.collect()
+    return out
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH such as 640x480, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"width and height must be >= 1, got {text!r}")
+    return w, h
 
 
 def scaled_scene(name: str, scale: float = 1.0, grid: str = "auto"):
@@ -163,6 +220,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=flags.positive_float, default=1.0, help="resolution factor (default 1: the paper's)")
     ap.add_argument("--grid", type=_grid_arg, default="auto",
                     help="grid spec for gridrt: 'auto' (default), 'scene' (the file's, i.e. the paper's best), or N")
+    ap.add_argument("--hit-sizes", nargs="+", default=[(640, 480), (1920, 1080)], type=_size,
+                    help="primary-ray image sizes WxH of the closest-hit comparison (default 640x480 1920x1080)")
     ap.add_argument("--json", type=flags.output_file, help="also write the rows as JSON")
     a = ap.parse_args(argv)
     backend = gridrt.backend.resolve(a.backend)
@@ -170,29 +229,41 @@ def main(argv=None) -> int:
     print(f"gridrt {a.variant} against Mitsuba 3 ({backend}_ad_rgb) on {gridrt.backend.device_name(backend)}; "
           f"median of {a.frames} after {a.warmup} warm-up, contenders in turn. Mitsuba frozen: its render "
           "recorded once and replayed (same image bit for bit); traced: anew every frame; cast: its "
-          "integrator on the sensor's rays alone, frozen (no sampler, no film)")
+          "integrator on the sensor's rays alone, frozen (no sampler, no film). kernel: fps from the "
+          "frame's kernel time alone")
     print(f"{'scene':<10} {'size':>9} {'grid':>12} {'gridrt fps':>10} {'frozen':>4} {'Mi frozen fps':>13} {'ratio':>6} "
-          f"{'Mi traced fps':>13} {'ratio':>6} {'Mi cast fps':>11} {'ratio':>6} "
-          f"{'gridrt Mray/s':>13} {'Mitsuba Mray/s':>14} {'ratio':>6} {'frame/kernel':>12} {'PSNR':>6}")
+          f"{'Mi traced fps':>13} {'ratio':>6} {'Mi cast fps':>11} {'ratio':>6} {'gridrt kernel':>13} "
+          f"{'Mi kernel':>9} {'ratio':>6} {'frame/kernel':>12} {'PSNR':>6}")
     rows = []
+    fps = lambda seconds: 1 / seconds if seconds else float("nan")  # noqa: E731
     for name in names:
         scene = scaled_scene(name, a.scale, a.grid)
         w, h = scene.camera.width, scene.camera.height
         row = {"scene": name, "width": w, "height": h, "backend": backend, "variant": a.variant}
         row.update(frames(scene, backend, a.variant, a.frames, a.warmup))
-        row.update(hit_rates(scene, backend, a.frames, a.warmup))
+        row.update(hit_rates(scene, backend, a.frames, a.warmup, a.hit_sizes))
         rows.append(row)
-        fr = 1 / row["gridrt_frame_s"]
-        fps = {k: 1 / row[f"mitsuba_{k}_s"] for k in ("frozen", "traced", "cast")}
+        fr = fps(row["gridrt_frame_s"])
+        mi = {k: fps(row[f"mitsuba_{k}_s"]) for k in ("frozen", "traced", "cast")}
+        gk, mk = fps(row["gridrt_kernel_s"]), fps(row["mitsuba_frozen_kernel_s"])
         print(f"{name:<10} {f'{w}x{h}':>9} {'x'.join(map(str, row['grid'])):>12} {fr:>10.1f} "
               f"{'yes' if row['gridrt_frozen'] else 'no':>4} "
-              + " ".join(f"{fps[k]:>{wd}.1f} {fr / fps[k]:>6.2f}" for k, wd in (("frozen", 13), ("traced", 13),
-                                                                             ("cast", 11)))
-              + f" {row['gridrt_mrays']:>13.1f} {row['mitsuba_mrays']:>14.1f} "
-              f"{row['gridrt_mrays'] / row['mitsuba_mrays']:>6.2f} "
-              f"{row['gridrt_frame_s'] / max(row['gridrt_kernel_s'], 1e-12):>12.2f} "
+              + " ".join(f"{mi[k]:>{wd}.1f} {fr / mi[k]:>6.2f}" for k, wd in (("frozen", 13), ("traced", 13),
+                                                                            ("cast", 11)))
+              + f" {gk:>13.1f} {mk:>9.1f} {gk / mk:>6.2f} {fr and gk / fr:>12.2f} "
               f"{row['psnr_srgb_vs_mitsuba']:>6.1f}", flush=True)
         gc.collect()
+    print("\nClosest hits, rays on the device, both calls frozen: Mrays/s from wall time per call | from kernel time")
+    print(f"{'scene':<10} {'rays':>10} {'gridrt':>8} {'Mitsuba':>8} {'ratio':>6} | {'gridrt':>8} {'Mitsuba':>8} {'ratio':>6}")
+    for row in rows:
+        for w, h in a.hit_sizes:
+            r = row[f"hits_{w}x{h}"]
+            ratio = lambda x, y: x / y if x and y else float("nan")  # noqa: E731
+            nan = lambda x: float("nan") if x is None else x  # noqa: E731
+            print(f"{row['scene']:<10} {f'{w}x{h}':>10} {nan(r['gridrt_mrays']):>8.1f} {nan(r['mitsuba_mrays']):>8.1f} "
+                  f"{ratio(r['gridrt_mrays'], r['mitsuba_mrays']):>6.2f} | {nan(r['gridrt_kernel_mrays']):>8.1f} "
+                  f"{nan(r['mitsuba_kernel_mrays']):>8.1f} "
+                  f"{ratio(r['gridrt_kernel_mrays'], r['mitsuba_kernel_mrays']):>6.2f}", flush=True)
     if a.json:
         from harness.files import replacing
         with replacing(a.json) as f:

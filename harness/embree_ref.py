@@ -152,8 +152,11 @@ class MitsubaReference:
         params.update()
         self.scene = mi.load_dict({"type": "scene", "mesh": mesh})
 
-    def device_rays(self, rays: _Rays):
-        """A Mitsuba ``Ray3f`` of prepared rays, evaluated on the device."""
+    def device_rays(self, origins, directions, tmin=0.0, tmax=np.inf):
+        """(R, 3) origins and directions (numpy) as a Mitsuba ``Ray3f`` evaluated on the device."""
+        return self._device_rays(_prepare(origins, directions, tmin, tmax))
+
+    def _device_rays(self, rays: _Rays):
         mi, dr = self.mi, self.dr
         ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.ascontiguousarray(rays.o[:, a])) for a in range(3)]),
                        mi.Vector3f(*[mi.Float(np.ascontiguousarray(rays.d[:, a])) for a in range(3)]))
@@ -174,7 +177,7 @@ class MitsubaReference:
         rays = _prepare(origins, directions, tmin, tmax)
         if len(rays.index) == 0:
             return _scatter(rays, *[np.zeros(0)] * 5)
-        pi = self.trace(self.device_rays(rays), coherent)
+        pi = self.trace(self._device_rays(rays), coherent)
         t = np.asarray(pi.t, np.float32)
         uv = np.asarray(pi.prim_uv, np.float32).reshape(2, -1)
         tri = np.asarray(pi.prim_index).astype(np.int64)
@@ -246,7 +249,7 @@ def mitsuba_timer(ref: MitsubaReference, origins, directions, tmin=0.0, tmax=np.
     """
     if not resident:
         return lambda: ref.intersect(origins, directions, tmin, tmax, coherent)
-    ray = ref.device_rays(_prepare(origins, directions, tmin, tmax))
+    ray = ref.device_rays(origins, directions, tmin, tmax)
     return lambda: ref.trace(ray, coherent)
 
 
