@@ -31,3 +31,13 @@ def test_bench_times_every_contender_in_one_run(scene):
         assert row[k] > 0, k
     assert row["mitsuba_cast_max_abs"] == 0.0
     assert row["psnr_srgb_vs_mitsuba"] > 40
+
+
+def test_hit_rates_time_both_frozen_calls_at_every_size(scene):
+    row = bench.hit_rates(scene, "llvm", frames=1, warmup=1, sizes=((16, 12), (32, 24)))
+    for size, rays in (("16x12", 16 * 12), ("32x24", 32 * 24)):
+        r = row[f"hits_{size}"]
+        assert r["rays"] == rays
+        for k in ("gridrt_mrays", "gridrt_kernel_mrays", "mitsuba_mrays"):
+            assert r[k] > 0, (size, k)
+    assert row["rays"] == 16 * 12 and row["gridrt_mrays"] == row["hits_16x12"]["gridrt_mrays"]

@@ -41,7 +41,7 @@ if ! step probe-gridrt 90 python3 tools/probe_texture_freeze.py --backend cuda -
   echo "   texture frames not frozen in this session: GRIDRT_FREEZE_CUDA_TEXTURES=0"
   export GRIDRT_FREEZE_CUDA_TEXTURES=0
 fi
-step bench 170 python3 -m harness bench --backend cuda --frames 10 --json "$work/bench.json"
+step bench 200 python3 -m harness bench --backend cuda --variant gpu --frames 10 --json "$work/bench.json"
 # every variant on every paper scene at the paper's resolution: frame against kernel time
 step variants 150 python3 benchmarks/bench_variants.py --scene $paper_scenes --frames 20 --json "$work/variants.json"
 # what limits the kernels: registers and spills from the driver, the PTX's instruction mix
