@@ -83,6 +83,7 @@ def classic(ray: PlainRay, v0, v1, v2, tmin, tmax):
     return hit, t, c2 * inv_nn, c0 * inv_nn
 
 
+@dr.syntax
 def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
     a, b, c = v0 - ray.o, v1 - ray.o, v2 - ray.o
     az, bz, cz = _pick(a, ray.kz), _pick(b, ray.kz), _pick(c, ray.kz)
@@ -93,7 +94,7 @@ def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
     vv = ax * cy - ay * cx
     ww = bx * ay - by * ax
     Float = type(uu)
-    if dr.type_v(Float) != dr.VarType.Float64:
+    if dr.hint(dr.type_v(Float) != dr.VarType.Float64, mode="scalar"):
         # An exactly-zero edge function is ambiguous in single precision: redo it in double.
         F64 = dr.float64_array_t(Float)
         redo = (uu == 0) | (vv == 0) | (ww == 0)
@@ -103,8 +104,13 @@ def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
     outside = ((uu < 0) | (vv < 0) | (ww < 0)) & ((uu > 0) | (vv > 0) | (ww > 0))
     det = uu + vv + ww
     inv = dr.rcp(det)
-    t = plane_t(ray.o64, ray.d64, v0, v1, v2, Float)
-    hit = ~outside & (det != 0) & (t >= tmin) & (t <= tmax)
+    inside = ~outside & (det != 0)
+    # The double-precision t only where the ray meets the triangle (a branch a SIMD packet or a
+    # warp skips when none of its lanes does); inf elsewhere.
+    t = Float(dr.inf)
+    if inside:
+        t = plane_t(ray.o64, ray.d64, v0, v1, v2, Float)
+    hit = inside & (t >= tmin) & (t <= tmax)
     return hit, t, vv * inv, ww * inv
 
 
