@@ -168,15 +168,17 @@ def local_worker_env(backend: str, workers: int | None) -> list[dict[str, str]]:
 
 
 def _scheduler_config():
-    # One task at a time per worker (no second one queued on it), so that "running" counts what
-    # runs and a dying worker takes back no more than the task it held.
+    # A scheduler started here hands a worker a task only when it has none (the default queues a
+    # second one on it): a worker that dies then takes no task down with it but the one it ran
+    # (each such death counts against a task's distributed.scheduler.allowed-failures).
     import dask
     return dask.config.set({"distributed.scheduler.worker-saturation": 1.0})
 
 
-def start_local(spec: ClusterSpec, backend: str):
+def start_local(spec: ClusterSpec, backend: str | None):
     """A SpecCluster of one Nanny per card (CUDA) or core share (LLVM), one thread each."""
     from distributed import Nanny, Scheduler, SpecCluster
+    backend = resolve_backend(backend)  # here: this machine's cards are the workers'
     envs = local_worker_env(backend, spec.workers)
     prefix = "gpu" if backend == "cuda" else "cpu"
     # memory_limit 0: no Dask memory management (a task holds no Dask data); a worker that runs
@@ -212,7 +214,7 @@ def slurm_options(path: str) -> tuple[dict, int | None]:
     return options, workers
 
 
-def start_slurm(spec: ClusterSpec, backend: str):
+def start_slurm(spec: ClusterSpec, backend: str | None):
     """dask-jobqueue's SLURMCluster with the config file's options, scaled to the workers asked for."""
     from dask_jobqueue import SLURMCluster
     options, workers = slurm_options(spec.config)
@@ -418,9 +420,7 @@ def session(spec: ClusterSpec | None, backend: str | None = None, progress: bool
     from distributed import Client
     with contextlib.ExitStack() as stack:
         if spec.target in STARTERS:
-            if spec.target == "local":
-                backend = resolve_backend(backend)
-            cluster = stack.enter_context(STARTERS[spec.target](spec, backend or "cuda"))
+            cluster = stack.enter_context(STARTERS[spec.target](spec, backend))
             client = stack.enter_context(Client(cluster))
             expected = len(cluster.worker_spec) if spec.target == "local" else 1
         else:
@@ -435,8 +435,7 @@ def session(spec: ClusterSpec | None, backend: str | None = None, progress: bool
         if len(client.nthreads()) < expected:
             log(f"waiting for {expected} worker(s) ...")
         client.wait_for_workers(expected)
-        if spec.target != "local":
-            backend = client.submit(resolve_backend, backend, pure=False).result()
+        backend = client.submit(resolve_backend, backend, pure=False).result()
         platform = _check(client, backend)
         s = Session(client, backend, platform, progress)
         log(f"cluster {spec.target}: {len(client.nthreads())} workers, {backend}, platform {s.slug}")

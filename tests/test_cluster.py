@@ -11,6 +11,7 @@ import sys
 import time
 
 import dask
+import distributed  # noqa: F401  (its config defaults loaded before any dask.config.set here)
 import psutil
 import pytest
 
