@@ -390,17 +390,33 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
     and ``pareto``: whether it is on the (x_base, ssim_ref) front of the sweep. run:
     ``measure.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
     """
+    configs = sweep_configs(scene, grids, variants, max_depths, spps, backend=backend, scale=scale, mode=mode,
+                            width=width, height=height)
+    records = run(sweep_jobs(configs, protocol), store or RunStore(), force=force, desc=f"ablate {scene}",
+                  progress=progress, log=log)
+    return sweep_rows(configs, records)
+
+
+def sweep_configs(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, backend: str | None = None,
+                  scale: int = 2, mode: str = "axes", width: int | None = None,
+                  height: int | None = None) -> list[dict]:
+    """The configurations of ``sweep`` (its arguments, the same defaults), each with its 'axis'."""
     from gridrt import backend as gbackend
     backend = gbackend.resolve(backend)
     if width is None or height is None:
         width, height = scaled_size(scene, scale)
     variants = variants or (VARIANTS + ("cpu-ii",) if backend == "llvm" else VARIANTS)
-    configs, _ = configurations(scene, list(grids or default_grids(scene)), list(variants),
-                                list(max_depths if max_depths is not None else DEPTHS),
-                                list(spps or SPPS), backend, width, height, mode)
-    store = store or RunStore()
-    jobs = [Job(_measured(c), measure_ablation, protocol) for c in configs]
-    records = run(jobs, store, force=force, desc=f"ablate {scene}", progress=progress, log=log)
+    return configurations(scene, list(grids or default_grids(scene)), list(variants),
+                          list(max_depths if max_depths is not None else DEPTHS),
+                          list(spps or SPPS), backend, width, height, mode)[0]
+
+
+def sweep_jobs(configs: list[dict], protocol: Protocol) -> list[Job]:
+    return [Job(_measured(c), measure_ablation, protocol) for c in configs]
+
+
+def sweep_rows(configs: list[dict], records: list[dict | None]) -> list[dict]:
+    """``sweep``'s rows of configurations and their records (None: not measured)."""
     rows = [_row(c, r) for c, r in zip(configs, records)]
     ok = [i for i, r in enumerate(rows) if r.get("fps") is not None]
     front = pareto_front([(rows[i]["x_base"], rows[i]["ssim_ref"]) for i in ok])
@@ -536,15 +552,17 @@ def main(argv=None) -> int:
         store = RunStore(os.path.join(args.results, "runs"), platform_slug(info))
         tag = f"{store.slug}.{backend}"
         plat = platform_name(info)
-        for scene in args.scene:
-            rows = sweep(scene, args.grid, args.variant, args.max_depth, args.spp, backend=backend,
-                         scale=args.scale, protocol=Protocol(args.warmup, args.frames), mode=args.mode, store=store,
-                         force=args.force, progress=not args.no_progress,
-                         log=lambda m: print(f"ablate: failed: {m}", file=sys.stderr, flush=True),
-                         run=session.run_jobs if session else run_jobs)
-            results[scene] = rows
-            for p in write_outputs(scene, rows, folder, plat, tag):
-                print(f"ablate: wrote {os.path.relpath(p, args.results)}", flush=True)
+        plans = {scene: sweep_configs(scene, args.grid, args.variant, args.max_depth, args.spp, backend=backend,
+                                      scale=args.scale, mode=args.mode) for scene in args.scene}
+        # every scene's configurations in one sweep, so that a cluster has them all to spread
+        jobs = [j for configs in plans.values() for j in sweep_jobs(configs, Protocol(args.warmup, args.frames))]
+        run = session.run_jobs if session else run_jobs
+        records = iter(run(jobs, store, force=args.force, desc="ablate", progress=not args.no_progress,
+                           log=lambda m: print(f"ablate: failed: {m}", file=sys.stderr, flush=True)))
+    for scene, configs in plans.items():
+        results[scene] = rows = sweep_rows(configs, [next(records) for _ in configs])
+        for p in write_outputs(scene, rows, folder, plat, tag):
+            print(f"ablate: wrote {os.path.relpath(p, args.results)}", flush=True)
     lines = [f"# Ablation summary — {plat} ({backend})", "",
              "Each scene's Pareto front of (speed, SSIM to its reference), fastest first. 'x baseline' is the "
              f"fps over the baseline's ({BASE_VARIANT}, grid {BASE_GRID}, spp 1), the two timed frame by frame in "
