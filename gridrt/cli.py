@@ -40,6 +40,15 @@ def int_at_least(low: int):
 positive_int = int_at_least(1)
 
 
+def _budget_arg(text: str) -> str:
+    from .memory import MemoryBudgetError, parse_bytes
+    try:
+        parse_bytes(text)
+    except MemoryBudgetError:
+        raise argparse.ArgumentTypeError(f"expected bytes or a number with K, M, G or T, got {text!r}") from None
+    return text
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors: the message and where to find the usage, exit status 2."""
 
@@ -60,6 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--width", type=positive_int)
     r.add_argument("--height", type=positive_int)
     r.add_argument("--frames", type=positive_int, default=1, help="render this many frames and report the median")
+    r.add_argument("--memory-budget", type=_budget_arg, metavar="BYTES",
+                   help="most memory the frame may plan to use, e.g. 16G (default: 80%% of the memory available)")
     i = sub.add_parser("info", help="print a scene's row of the paper's Tables II-IV and its grid's stats")
     i.add_argument("scenes", nargs="+", help="scene files (.toml)")
     i.add_argument("--grid", type=grid_arg, help="grid spec (default: the scene's)")
@@ -70,6 +81,7 @@ def _render(args) -> int:
     import numpy as np
 
     from .image import write_image
+    from .memory import budget_set
     from .render import Renderer
     from .sceneio import load_scene
 
@@ -85,7 +97,8 @@ def _render(args) -> int:
         raise OSError(f"cannot write {args.output!r}: {e.strerror} ({e.filename})") from None
     if not os.access(out_dir, os.W_OK):
         raise OSError(f"cannot write {args.output!r}: directory {out_dir!r} is not writable")
-    r = Renderer(scene, args.variant, backend=args.backend, grid=args.grid, spp=args.spp)
+    with budget_set(args.memory_budget):
+        r = Renderer(scene, args.variant, backend=args.backend, grid=args.grid, spp=args.spp)
     walls, kernels = [], []
     for _ in range(args.frames):
         img = r.render()

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import memory
+
 
 class GridError(ValueError):
     """A bad grid spec or mesh, or a grid over the memory budget (the message says how to fix it)."""
@@ -253,11 +255,8 @@ class Grid:
 
 # -- build ------------------------------------------------------------------------------------------
 
-_PAIR_CHUNK = 1 << 16
+_PAIR_CHUNK = memory.PAIR_CHUNK
 """Candidate (cell, triangle) pairs tested at once; bounds the temporaries of the overlap test."""
-_BYTES_PER_PAIR = 20   # kept pair while assembling: uint64 key twice (list + concatenation), uint32 index
-_BYTES_PER_TRI = 300   # per-triangle arrays: corners, boxes, candidate ranges
-_WORK_BYTES_PER_PAIR = 40 * 8  # live float64/int64 temporaries of one chunk, per pair
 
 
 def _pairs(ids, span, count):
@@ -326,11 +325,6 @@ def _overlap(w, at, d) -> np.ndarray:
     return keep
 
 
-def _memory_needed(cells: int, candidates: int, num_triangles: int) -> int:
-    return (4 * (cells + 1) + _BYTES_PER_PAIR * candidates
-            + _WORK_BYTES_PER_PAIR * min(candidates, _PAIR_CHUNK) + _BYTES_PER_TRI * num_triangles)
-
-
 def _over_budget(res, cells, candidates, needed, max_bytes) -> GridError:
     shape = "x".join(str(int(r)) for r in res)
     refs = f", up to {candidates:,} cell/triangle references" if candidates else ""
@@ -352,21 +346,35 @@ def _offsets(cell_of: np.ndarray, cells: int) -> tuple[np.ndarray, int, int]:
     return start, len(counts), int(counts.max())
 
 
-def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) -> Grid:
-    """Build the uniform grid of a triangle mesh.
+@dataclass
+class GridPlan:
+    """What a grid build knows before its big arrays: the box, the resolution, and each triangle's
+    candidate cells (those its bounding box overlaps; they bound the references from above)."""
+    tri: np.ndarray      # (F, 3, 3) float64 triangle corners
+    lo: np.ndarray       # (3,) float64
+    hi: np.ndarray       # (3,) float64
+    res: np.ndarray      # (3,) int64
+    first: np.ndarray    # (F, 3) int64 first candidate cell per axis
+    span: np.ndarray     # (F, 3) int64 candidate cells per axis (0: outside an explicit box)
+    count: np.ndarray    # (F,) int64 candidate cells
+    single: np.ndarray   # (F,) bool: the triangle's box lies in one cell
 
-    vertices (V,3) float32/64; faces (F,3) int; spec: see ``resolve_resolution``; max_bytes: the
-    most memory the build may use (estimated from the cell and candidate counts before the big
-    arrays are allocated; GridError names the resolution and the bytes when over); bounds:
-    optional (lo, hi) grid box, default ``grid_bounds(vertices, faces)``. Parts of triangles
-    outside an explicit box are not stored.
+    @property
+    def cells(self) -> int:
+        return int(np.prod(self.res))
 
-    Each triangle's bounding box in grid coordinates gives its candidate cells (exactly those the
-    three box-normal axes do not separate); a separating axis test in float64 (Akenine-Moller: the
-    9 edge cross products and the triangle normal) keeps those it really touches. Triangles whose
-    box lies in one cell skip the test.
-    """
-    t_start = time.perf_counter()
+    @property
+    def candidates(self) -> int:
+        return int(self.count.sum())
+
+    @property
+    def num_triangles(self) -> int:
+        return len(self.tri)
+
+
+def plan_grid(vertices, faces, spec="auto", bounds=None) -> GridPlan:
+    """The plan of ``build_grid`` (same arguments): O(F), no cell-sized array. GridError on a bad
+    mesh or spec, or a grid past uint32 cell indices."""
     tri = _triangles(vertices, faces)
     tmin, tmax = _boxes(tri)
     if bounds is None:
@@ -380,24 +388,41 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
     if cells > _UINT32_MAX - 1:
         raise GridError(f"grid {'x'.join(map(str, res))} has {cells:,} cells, more than uint32 cell "
                         "indices allow; choose a coarser grid")
-    needed = _memory_needed(cells, 0, len(tri))
-    if needed > max_bytes:
-        raise _over_budget(res, cells, 0, needed, max_bytes)
-
     size = (hi - lo) / res
     # grid coordinates, as a point lookup computes them; monotone, so the box maps to the box
     g_lo, g_hi = (tmin - lo) / size, (tmax - lo) / size
-    del tmin, tmax
     # closed cells: [ceil(g_lo) - 1, floor(g_hi)] are exactly the cells whose slab meets the box
     first, last = np.ceil(g_lo) - 1, np.floor(g_hi)
     inside = (last >= 0) & (first <= res - 1)
     single = np.all((first == last) & inside, axis=1)
     first = np.clip(first, 0, res - 1).astype(np.int64)
     span = np.where(inside, np.clip(last, 0, res - 1).astype(np.int64) - first + 1, 0)
-    del g_lo, g_hi, last, inside
-    count = span.prod(axis=1)
-    candidates = int(count.sum())
-    needed = _memory_needed(cells, candidates, len(tri))
+    return GridPlan(tri, lo, hi, res, first, span, span.prod(axis=1), single)
+
+
+def build_grid(vertices, faces, spec="auto", *, max_bytes=None, bounds=None) -> Grid:
+    """Build the uniform grid of a triangle mesh.
+
+    vertices (V,3) float32/64; faces (F,3) int; spec: see ``resolve_resolution``; max_bytes: the
+    most memory the build may use (default: the host's ``gridrt.memory.budget``; estimated from
+    the cell and candidate counts before the big arrays are allocated; GridError names the
+    resolution and the bytes when over); bounds: optional (lo, hi) grid box, default
+    ``grid_bounds(vertices, faces)``. Parts of triangles outside an explicit box are not stored.
+
+    Each triangle's bounding box in grid coordinates gives its candidate cells (exactly those the
+    three box-normal axes do not separate); a separating axis test in float64 (Akenine-Moller: the
+    9 edge cross products and the triangle normal) keeps those it really touches. Triangles whose
+    box lies in one cell skip the test.
+    """
+    t_start = time.perf_counter()
+    if max_bytes is None:
+        max_bytes = memory.budget("llvm").host
+    plan = plan_grid(vertices, faces, spec, bounds)
+    tri, lo, hi, res, first, span, count, single = (plan.tri, plan.lo, plan.hi, plan.res, plan.first, plan.span,
+                                                    plan.count, plan.single)
+    cells, candidates = plan.cells, plan.candidates
+    size = (hi - lo) / res
+    needed = memory.grid_build_bytes(cells, candidates, len(tri))
     if needed > max_bytes:
         raise _over_budget(res, cells, candidates, needed, max_bytes)
     if candidates > _UINT32_MAX:
@@ -417,7 +442,7 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=2**31, bounds=None) ->
                 ok = _overlap((tri[sel] - lo) / size - base[:, None, :], at, d)
                 tri_of, cell = tri_of[ok], cell[ok]
             keys.append((cell << np.uint64(32)) | tri_of)
-    del tri, first, span, count
+    del tri, first, span, count, plan
 
     # sorting (cell << 32 | triangle) orders by cell, then by triangle within a cell
     key = np.concatenate(keys) if keys else np.zeros(0, np.uint64)

@@ -12,6 +12,7 @@ from . import backend as _backend
 from . import variants as _variants
 from .grid import build_grid
 from .layout import STORAGES, Storage, Types
+from .memory import check_frame
 from .scene import Scene
 from .traverse import INVALID, TESTS_PER_ITERATION, GridConstants, Traverser
 from .whitted import Shader
@@ -74,6 +75,7 @@ class Renderer:
                              f"{2**32 - 1:,} one launch can hold; lower the resolution or spp")
         m = _backend.array_module(self.backend)
         self.types = Types.of(m, self.variant.precision)
+        self.memory = check_frame(scene, scene.grid if grid is None else grid, self.spp, self.variant, self.backend)
         t0 = time.perf_counter()
         self.grid = build_grid(scene.vertices, scene.faces, scene.grid if grid is None else grid)
         t1 = time.perf_counter()
