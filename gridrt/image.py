@@ -1,7 +1,9 @@
-"""Image encoding and files: sRGB transfer, PNG (8-bit sRGB) and EXR (linear float) via OpenImageIO."""
+"""Image encoding and files: sRGB transfer; PNG and JPEG (8-bit sRGB), EXR, HDR and TIFF (linear float)
+via OpenImageIO."""
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,38 +17,68 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
 
 
-def write_image(path: str, image: np.ndarray) -> str:
-    """Write an image by extension: ``.exr`` linear float32, ``.png`` 8-bit sRGB-encoded.
+@dataclass(frozen=True)
+class ImageFormat:
+    """How an extension is written: OpenImageIO's format name, and whether pixels are stored as
+    8-bit sRGB (display images) or as linear float32 (radiance)."""
+    oiio_format: str
+    srgb8: bool
 
-    image: (H, W, 3) linear float, or (H, W, 3) uint8 already display-ready (PNG only). Writes to
-    a temporary file first and renames it, so an existing image is never left half written (and
-    nothing is left behind on failure). Creates the parent directory; returns the path.
+
+FORMATS = {".png": ImageFormat("png", True), ".jpg": ImageFormat("jpeg", True), ".jpeg": ImageFormat("jpeg", True),
+           ".exr": ImageFormat("openexr", False), ".hdr": ImageFormat("hdr", False),
+           ".tif": ImageFormat("tiff", False), ".tiff": ImageFormat("tiff", False)}
+"""Extensions ``write_image`` writes (case-insensitive)."""
+
+
+def image_format(path: str) -> ImageFormat:
+    """The format of an output name by its extension; ValueError naming the ones there are."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in FORMATS:
+        raise ValueError(f"cannot write {path!r}: unsupported image extension {ext or '(none)'!r}; use "
+                         f"{', '.join(FORMATS)} (8-bit sRGB: .png, .jpg; linear float: .exr, .hdr, .tif)")
+    return FORMATS[ext]
+
+
+def temporary_name(path: str) -> str:
+    """Where ``path`` is written before it is renamed into place: hidden, beside it, ending in
+    ``.tmp``, so that no glob of the real extension (``*.exr``) matches it."""
+    folder, name = os.path.split(os.path.abspath(path))
+    return os.path.join(folder, f".{name}.{os.getpid()}.tmp")
+
+
+def write_image(path: str, image: np.ndarray) -> str:
+    """Write an image by extension (``FORMATS``): .png and .jpg 8-bit sRGB-encoded; .exr, .hdr and
+    .tif linear float32.
+
+    image: (H, W, 3) linear float, or (H, W, 3) uint8 already display-ready (8-bit formats only).
+    Writes ``temporary_name(path)`` first and renames it, so an existing image is never left half
+    written (and nothing is left behind on failure or an interrupt). Creates the parent
+    directory; returns the path.
     """
     import OpenImageIO as oiio
 
+    fmt = image_format(path)
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] not in (3, 4):
         raise ValueError(f"image must have shape (H, W, 3), got {img.shape}")
-    ext = os.path.splitext(path)[1].lower()
-    if ext == ".exr":
-        if img.dtype == np.uint8:
-            raise ValueError("EXR files hold linear float images, got uint8")
-        # contiguous and aligned: OpenImageIO refuses a misaligned buffer (as numpy arrays
-        # received from another process can be)
-        data, fmt = np.require(img, np.float32, "CA"), oiio.FLOAT
-    elif ext == ".png":
+    # contiguous and aligned: OpenImageIO refuses a misaligned buffer (as numpy arrays received
+    # from another process can be)
+    if fmt.srgb8:
         data = img if img.dtype == np.uint8 else \
             np.round(srgb_encode(np.nan_to_num(img, nan=0.0)) * 255.0).astype(np.uint8)
-        data, fmt = np.require(data, None, "CA"), oiio.UINT8
+        data, pixel = np.require(data, None, "CA"), oiio.UINT8
     else:
-        raise ValueError(f"unsupported image extension {ext!r}: use .png or .exr")
+        if img.dtype == np.uint8:
+            raise ValueError(f"{os.path.splitext(path)[1]} files hold linear float images, got uint8")
+        data, pixel = np.require(img, np.float32, "CA"), oiio.FLOAT
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}{ext}"
-    out = oiio.ImageOutput.create(tmp)
+    tmp = temporary_name(path)
+    out = oiio.ImageOutput.create(fmt.oiio_format)
     if out is None:
         raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    spec = oiio.ImageSpec(data.shape[1], data.shape[0], data.shape[2], fmt)
-    if ext == ".png":
+    spec = oiio.ImageSpec(data.shape[1], data.shape[0], data.shape[2], pixel)
+    if fmt.srgb8:
         spec.attribute("oiio:ColorSpace", "sRGB")
     try:
         ok = out.open(tmp, spec) and out.write_image(data)

@@ -23,12 +23,17 @@ def main(argv=None) -> int:
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     module = importlib.import_module(COMMANDS[argv[0]])
     from gridrt import BackendError
+    from gridrt.cli import Interrupted, interrupts_as_exceptions
     from harness.cluster import ClusterError
     try:
-        return int(module.main(argv[1:]) or 0)
+        with interrupts_as_exceptions():
+            return int(module.main(argv[1:]) or 0)
     except (BackendError, ClusterError) as e:  # cannot run here as asked: say why, as a usage error
         print(f"{argv[0]}: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:  # Ctrl-C or SIGTERM: files being written are left as they were
+        print(f"{argv[0]}: {e}", file=sys.stderr)
+        return e.status
 
 
 if __name__ == "__main__":
