@@ -64,6 +64,15 @@ def _vec3(value, what: str) -> np.ndarray:
     return out
 
 
+def _colour(value, what: str) -> np.ndarray:
+    """A linear RGB colour or intensity: 3 finite float32 numbers, none negative. One rule
+    everywhere (materials, lights, background, ambient): light is never taken away."""
+    out = _vec3(value, what)
+    if np.any(out < 0):
+        raise SceneError(f"{what} must be >= 0 (a colour), got {out.tolist()}")
+    return out
+
+
 @dataclass
 class Material:
     """Whitted/Phong material. Colours are linear RGB (3,) float32."""
@@ -78,7 +87,7 @@ class Material:
 
     def __post_init__(self):
         for key in ("ka", "kd", "ks"):
-            setattr(self, key, _vec3(getattr(self, key), f"material {self.name!r}: {key}"))
+            setattr(self, key, _colour(getattr(self, key), f"material {self.name!r}: {key}"))
         for key in ("ns", "reflectivity", "opacity", "ior"):
             v = getattr(self, key)
             try:
@@ -114,9 +123,7 @@ class Light:
 
     def __post_init__(self):
         self.position = _vec3(self.position, "light position")
-        self.intensity = _vec3(self.intensity, "light intensity")
-        if np.any(self.intensity < 0):
-            raise SceneError(f"light intensity must be >= 0, got {self.intensity.tolist()}")
+        self.intensity = _colour(self.intensity, "light intensity")
 
 
 @dataclass
@@ -264,8 +271,11 @@ class Scene:
             if not np.all(np.isfinite(n)):
                 raise SceneError("vertex normals must be finite", self.source)
             self.normals = np.ascontiguousarray(n)
-        self.background = _vec3(self.background, "background")
-        self.ambient = _vec3(self.ambient, "ambient")
+        for key in ("background", "ambient"):
+            try:
+                setattr(self, key, _colour(getattr(self, key), key))
+            except SceneError as e:
+                raise SceneError(e.reason, self.source) from None
         if isinstance(self.max_depth, bool) or not isinstance(self.max_depth, (int, np.integer)) or self.max_depth < 0:
             raise SceneError(f"max_depth must be an integer >= 0, got {self.max_depth!r}", self.source)
         self.max_depth = int(self.max_depth)

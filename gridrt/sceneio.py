@@ -58,7 +58,27 @@ def _read_text(path: str, what: str) -> str:
     except UnicodeDecodeError as e:
         raise SceneError(f"not UTF-8 text (byte 0x{data[e.start]:02x})", path,
                          data.count(b"\n", 0, e.start) + 1) from None
+    if "\r" in text:  # CRLF and old Mac CR-only line ends alike become "\n"
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     return text[1:] if text.startswith("\ufeff") else text
+
+
+def _lines(text: str) -> list[str]:
+    """The lines of an OBJ or MTL text, a line ending in a backslash joined with the next (the
+    OBJ spec's continuation); the joined line keeps the first one's place, and the lines it took
+    are left empty, so that line numbers stay those of the file."""
+    lines = text.split("\n")
+    if "\\\n" not in text:
+        return lines
+    i = 0
+    while i < len(lines):
+        j = i
+        while lines[i].endswith("\\") and j + 1 < len(lines):
+            j += 1
+            lines[i] = lines[i][:-1] + " " + lines[j]
+            lines[j] = ""
+        i = j + 1
+    return lines
 
 
 def _stem(path: str) -> str:
@@ -224,6 +244,9 @@ def _ints(toks: np.ndarray, what: str, corner_line: np.ndarray, path: str,
     raise AssertionError("unreachable")
 
 
+_PLURAL = {"vertex": "vertices", "texture coordinate": "texture coordinates"}
+
+
 def _resolve_index(raw: np.ndarray, defined: np.ndarray, total: int, what: str,
                    corner_line: np.ndarray, path: str) -> np.ndarray:
     """0-based indices from OBJ ones: 1-based, or negative counting back from the last one defined.
@@ -241,13 +264,15 @@ def _resolve_index(raw: np.ndarray, defined: np.ndarray, total: int, what: str,
         if r < 0:
             raise SceneError(f"{what} index {r} reaches before the first {what} "
                              f"({int(defined[j])} defined so far)", path, line)
-        raise SceneError(f"{what} index {r} is out of range: the file has {total} {what}s", path, line)
+        raise SceneError(f"{what} index {r} is out of range: the file has {total} "
+                         f"{what if total == 1 else _PLURAL.get(what, what + 's')}", path, line)
     return idx
 
 
-def _obj_faces(lines: list[str], frows: list[int], path: str):
+def _obj_faces(lines: list[str], frows: list[int], path: str, trows: list[int] = ()):
     """Corners of all ``f`` lines: ncorner (L,), raw vertex indices (C,), raw normal indices (C,)
-    with 0 for none, or None when no face names a normal."""
+    with 0 for none, or None when no face names a normal. Texture coordinate indices are unused,
+    but checked as the others are (trows: the 0-based lines of the ``vt`` statements)."""
     nl = len(frows)
     joined = " ".join([lines[i] for i in frows])
     if "#" in joined:
@@ -278,11 +303,16 @@ def _obj_faces(lines: list[str], frows: list[int], path: str):
     slashes = np.char.count(corners, "/")
     if slashes.max() > 2:
         j = int(np.argmax(slashes > 2))
-        raise SceneError(f"malformed face corner {corners[j]!r}: expected v, v/vt, v//vn or v/vt/vn",
+        raise SceneError(f"malformed face corner {str(corners[j])!r}: expected v, v/vt, v//vn or v/vt/vn",
                          path, int(corner_line[j]) + 1)
     vtok, _, rest = np.char.partition(corners, "/").T if _OLD_CHAR else np.strings.partition(corners, "/")
-    _, _, ntok = np.char.partition(rest, "/").T if _OLD_CHAR else np.strings.partition(rest, "/")
+    ttok, _, ntok = np.char.partition(rest, "/").T if _OLD_CHAR else np.strings.partition(rest, "/")
     vraw = _ints(vtok, "face index", corner_line, path, corners)
+    has_t = ttok != ""
+    if has_t.any():
+        traw = _ints(ttok[has_t], "texture coordinate index", corner_line[has_t], path, corners[has_t])
+        defined = np.repeat(np.searchsorted(np.asarray(trows, np.int64), frows), ncorner)[has_t]
+        _resolve_index(traw, defined, len(trows), "texture coordinate", corner_line[has_t], path)
     has_n = ntok != ""
     if not has_n.any():
         return ncorner, vraw, None
@@ -318,8 +348,8 @@ def _groups(events: list[tuple[int, str]], frows: list[int], line_of_tri: np.nda
 def read_obj(path: str | os.PathLike) -> ObjMesh:
     """Read an OBJ file (plain or gzip-compressed) into a triangulated :class:`ObjMesh`."""
     path = os.fspath(path)
-    lines = _read_text(path, "OBJ").split("\n")
-    vrows, nrows, frows = [], [], []
+    lines = _lines(_read_text(path, "OBJ"))
+    vrows, nrows, frows, trows = [], [], [], []
     o_ev, g_ev, m_ev = [], [], []  # (0-based line, name)
     mtllibs, usemtl_lines = [], {}
     folder = os.path.dirname(path)
@@ -330,7 +360,7 @@ def read_obj(path: str | os.PathLike) -> ObjMesh:
         elif head == "f ":
             frows.append(i)
         elif head == "vt" and line[2:3] in (" ", "\t"):
-            pass
+            trows.append(i)
         elif head == "vn" and line[2:3] in (" ", "\t"):
             nrows.append(i)
         else:
@@ -344,6 +374,8 @@ def read_obj(path: str | os.PathLike) -> ObjMesh:
                 frows.append(i)
             elif key == "vn":
                 nrows.append(i)
+            elif key == "vt":
+                trows.append(i)
             elif key == "o":
                 o_ev.append((i, rest or "default"))
             elif key == "g":
@@ -372,7 +404,7 @@ def read_obj(path: str | os.PathLike) -> ObjMesh:
     vn = _obj_floats(lines, nrows, "vn", (3,), path)
     _check_finite(vn, nrows, "normal", path)
 
-    ncorner, vraw, nraw = _obj_faces(lines, frows, path)
+    ncorner, vraw, nraw = _obj_faces(lines, frows, path, trows)
     corner_line = np.repeat(np.asarray(frows, np.int64), ncorner)
     vidx = _resolve_index(vraw, np.repeat(np.searchsorted(vrows, frows), ncorner), len(vertices),
                           "vertex", corner_line, path)
@@ -473,7 +505,7 @@ def _parse_mtl(path: str) -> dict[str, tuple[Material, int]]:
     """name -> (Material, line of its newmtl). A later newmtl of the same name replaces it."""
     out: dict[str, tuple[Material, int]] = {}
     cur: _MtlDraft | None = None
-    for i, raw in enumerate(_read_text(path, "MTL").split("\n"), 1):
+    for i, raw in enumerate(_lines(_read_text(path, "MTL")), 1):
         toks = _strip_comment(raw).split()
         if not toks:
             continue
@@ -574,6 +606,7 @@ def _key_lines(text: str) -> dict[tuple, int]:
             if m:
                 prefix = _dotted(m.group(1))
                 if s.startswith("[["):
+                    out.setdefault(prefix, no)  # the array's first line, for errors about the array itself
                     k = counts.get(prefix, 0)
                     counts[prefix] = k + 1
                     prefix += (k,)
@@ -676,8 +709,8 @@ class _Toml:
 def _setting(key: str, value):
     """A [render] setting checked and normalised; ValueError says what is wrong."""
     if key == "grid":
-        if isinstance(value, str) and value == "auto":
-            return value
+        if isinstance(value, str) and value.strip().lower() == "auto":
+            return "auto"
         if isinstance(value, dict):
             d = value.get("density")
             if set(value) != {"density"} or isinstance(d, bool) or not isinstance(d, (int, float)):
@@ -856,6 +889,9 @@ def load_scene(path: str | os.PathLike, **overrides) -> Scene:
                 raise SceneError(f"the {key} override: {e}", path) from None
     background = doc.vector(render.get("background", 0.0), 3, "render", "background", scalar_ok=True)
     ambient = doc.vector(render.get("ambient", 0.0), 3, "render", "ambient", scalar_ok=True)
+    for key, colour in (("background", background), ("ambient", ambient)):
+        if np.any(colour < 0):  # the rule of gridrt.scene: no colour is negative
+            raise doc.error(f"render.{key} must be >= 0 (a colour), got {render[key]!r}", "render", key)
     for key in ("eye", "target"):
         if key not in camera:
             raise doc.error(f"[camera] needs {key}", "camera")

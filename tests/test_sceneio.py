@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from gridrt import SceneError
+from gridrt import Material, SceneError
 from gridrt.sceneio import load_scene, read_mtl, read_obj, smooth_normals
 
 DRAGON = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes", "meshes", "dragon.obj.gz")
@@ -194,7 +194,7 @@ def test_obj_with_normals_and_uvs_loads_fast(tmp_path):
     ("v 0 0 0\nv nan 0 0\n", 2, ["not finite"]),
     ("v 0 0 0\nv 1e400 0 0\n", 2, ["not finite"]),
     ("v 0 0 0\nv 1e308 0 0\n", 2, ["not finite in float32"]),
-    (TRI + "f 1 2 4\n", 5, ["vertex index 4 is out of range", "3 vertexs"]),
+    (TRI + "f 1 2 4\n", 5, ["vertex index 4 is out of range", "3 vertices"]),
     (TRI + "f 0 1 2\n", 5, ["index 0 is invalid"]),
     (TRI + "f -1 -2 -4\n", 5, ["-4 reaches before the first vertex"]),
     ("v 0 0 0\nf -1 -2 -3\nv 1 0 0\nv 0 1 0\n", 2, ["reaches before"]),
@@ -672,3 +672,97 @@ def test_scene_reflects_and_refracts_in_list_mode(tmp_path):
 def test_scene_binary_garbage(tmp_path, data, line):
     path = write(tmp_path, "bin.toml", data)
     raises_at(lambda: load_scene(path), path, line)
+
+
+# ---------------------------------------------------------------------------------------------
+# line ends, continuations, texture coordinate indices, messages
+
+def test_obj_and_mtl_with_cr_only_line_ends(tmp_path):
+    write(tmp_path, "m.mtl", "newmtl red\rKd 1 0 0\r")
+    path = write(tmp_path, "cr.obj", "mtllib m.mtl\rusemtl red\rv 0 0 0\rv 1 0 0\rv 0 1 0\rf 1 2 3\r")
+    m = read_obj(path)
+    assert m.num_faces == 1 and m.face_material.tolist() == ["red"]
+    np.testing.assert_array_equal(read_mtl(os.path.join(str(tmp_path), "m.mtl"))["red"].kd, [1, 0, 0])
+    bad = write(tmp_path, "bad.obj", "v 0 0 0\rv 1 0 0\rv 0 1 0\rf 1 2 x\r")
+    raises_at(lambda: read_obj(bad), bad, 4, "malformed face index 'x'")
+
+
+def test_obj_backslash_continuations(tmp_path):
+    path = write(tmp_path, "c.obj", "v 0 0 0\nv 1 \\\n  0 0\nv 0 1 0\nf 1 \\\n2 \\\n3\nf 1 2 x\n")
+    # line numbers stay the file's: the bad face is on line 8
+    raises_at(lambda: read_obj(path), path, 8, "malformed face index 'x'")
+    ok = read_obj(write(tmp_path, "ok.obj", "v 0 0 0\nv 1 \\\n  0 0\nv 0 1 0\nf 1 \\\n2 \\\n3\n"))
+    np.testing.assert_array_equal(ok.vertices, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    assert ok.faces.tolist() == [[0, 1, 2]]
+    mtl = write(tmp_path, "c.mtl", "newmtl a\nKd 1 \\\n 0.5 0\n")
+    np.testing.assert_allclose(read_mtl(mtl)["a"].kd, [1, 0.5, 0])
+
+
+@pytest.mark.parametrize("text, line, words", [
+    (TRI.replace("f 1 2 3", "vt 0 0\nf 1/a 2/b 3/c"), 5, ["malformed texture coordinate index '1/a'"]),
+    (TRI.replace("f 1 2 3", "vt 0 0\nf 1/1 2/2 3/1"), 5, ["texture coordinate index 2 is out of range",
+                                                         "1 texture coordinate"]),
+    (TRI.replace("f 1 2 3", "f 1/1/1/1 2 3"), 4, ["malformed face corner '1/1/1/1'"]),
+    (TRI + "f 1 2 9\n", 5, ["the file has 3 vertices"]),
+    ("v 0 0 0\nf 1 1 2\n", 2, ["the file has 1 vertex"]),
+])
+def test_obj_index_messages(tmp_path, text, line, words):
+    path = write(tmp_path, "bad.obj", text)
+    err = raises_at(lambda: read_obj(path), path, line, *words)
+    assert "np." not in str(err)
+
+
+def test_obj_texture_coordinates_accepted(tmp_path):
+    path = write(tmp_path, "t.obj", TRI.replace("f 1 2 3", "vt 0 0\nvt 1 0\n  vt 0 1\nf 1/1 2/2 3/-1"))
+    assert read_obj(path).faces.tolist() == [[0, 1, 2]]
+
+
+def test_scene_camera_as_array_of_tables_names_its_line(tmp_path):
+    path = scene_file(tmp_path, "[render]\nwidth = 8\n\n[[camera]]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n"
+                                '[[object]]\nfile = "m.obj"\n')
+    raises_at(lambda: load_scene(path), path, 4, "camera must be a table")
+
+
+def test_scene_grid_auto_in_any_case(tmp_path):
+    path = scene_file(tmp_path, minimal(render='grid = "AUTO"\n'))
+    assert load_scene(path).grid == "auto"
+
+
+# ---------------------------------------------------------------------------------------------
+# colours: one rule everywhere, none negative
+
+@pytest.mark.parametrize("text, line, key", [
+    ("newmtl a\nKd -0.1 0 0\n", 2, "kd"),
+    ("newmtl a\nKa 0 0 -1\n", 2, "ka"),
+    ("newmtl a\n\nKs -0.5\n", 3, "ks"),
+])
+def test_mtl_negative_colours_refused(tmp_path, text, line, key):
+    path = write(tmp_path, "neg.mtl", text)
+    raises_at(lambda: read_mtl(path), path, line, key, ">= 0")
+
+
+@pytest.mark.parametrize("render, extra, line, words", [
+    ("background = [0, -1, 0]\n", "", 4, ["render.background must be >= 0"]),
+    ("ambient = -0.2\n", "", 4, ["render.ambient must be >= 0"]),
+    ("", "[materials.m]\nkd = [0.5, -0.5, 0.5]\n", 10, ["kd", ">= 0"]),
+    ("", "[materials.m]\nks = -1\n", 10, ["ks", ">= 0"]),
+    ("", "[materials.m]\nka = [0, 0, -0.1]\n", 10, ["ka", ">= 0"]),
+])
+def test_scene_negative_colours_refused(tmp_path, render, extra, line, words):
+    path = scene_file(tmp_path, minimal(extra, render=render))
+    raises_at(lambda: load_scene(path), path, line, *words)
+
+
+@pytest.mark.parametrize("field", ["ka", "kd", "ks"])
+def test_api_negative_colours_refused(field):
+    from gridrt import Material
+    with pytest.raises(SceneError, match=f"{field} must be >= 0"):
+        Material(**{field: [0.1, -0.1, 0.1]})
+
+
+@pytest.mark.parametrize("field", ["background", "ambient"])
+def test_api_negative_scene_colours_refused(field):
+    from gridrt import Camera, Scene
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    with pytest.raises(SceneError, match=f"{field} must be >= 0"):
+        Scene(v, np.array([[0, 1, 2]]), [Material()], 0, Camera([0, 0, 3], [0, 0, 0]), **{field: -0.5})
