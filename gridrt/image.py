@@ -17,6 +17,17 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
 
 
+def _srgb8(linear: np.ndarray, pixels_at_once: int = 1 << 20) -> np.ndarray:
+    """(H, W, C) uint8 sRGB of a linear image (NaN as 0), encoded a band of rows at a time: the
+    float64 temporaries of ``srgb_encode`` stay small however big the image (20000 x 20000 would
+    need about 40 GB of them at once)."""
+    out = np.empty(linear.shape, np.uint8)
+    rows = max(1, pixels_at_once // max(1, linear.shape[1]))
+    for r in range(0, linear.shape[0], rows):
+        out[r:r + rows] = np.round(srgb_encode(np.nan_to_num(linear[r:r + rows], nan=0.0)) * 255.0)
+    return out
+
+
 @dataclass(frozen=True)
 class ImageFormat:
     """How an extension is written: OpenImageIO's format name, and whether pixels are stored as
@@ -65,9 +76,7 @@ def write_image(path: str, image: np.ndarray) -> str:
     # contiguous and aligned: OpenImageIO refuses a misaligned buffer (as numpy arrays received
     # from another process can be)
     if fmt.srgb8:
-        data = img if img.dtype == np.uint8 else \
-            np.round(srgb_encode(np.nan_to_num(img, nan=0.0)) * 255.0).astype(np.uint8)
-        data, pixel = np.require(data, None, "CA"), oiio.UINT8
+        data, pixel = (np.require(img, None, "CA") if img.dtype == np.uint8 else _srgb8(img)), oiio.UINT8
     else:
         if img.dtype == np.uint8:
             raise ValueError(f"{os.path.splitext(path)[1]} files hold linear float images, got uint8")

@@ -138,3 +138,10 @@ def test_grid_auto_in_any_case_on_the_command_line_and_in_the_api(tmp_path, caps
     auto = gridrt.Renderer(load_scene(SCENE, width=8, height=6), backend="llvm", grid="auto")
     assert r.grid.stats.resolution == auto.grid.stats.resolution
     assert np.array_equal(r.render(), auto.render())
+
+
+def test_srgb8_in_bands_equals_all_at_once():
+    img = np.random.default_rng(1).uniform(-0.5, 1.5, (37, 11, 3)).astype(np.float32)
+    img[3, 4, 1] = np.nan
+    whole = np.round(image.srgb_encode(np.nan_to_num(img, nan=0.0)) * 255.0).astype(np.uint8)
+    assert np.array_equal(image._srgb8(img, pixels_at_once=50), whole)

@@ -16,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device cluster query query_arrays} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device cluster query query_arrays memory} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -60,6 +60,10 @@ step cluster 150 python3 tools/cluster_check.py --backend cuda --out "$work/clus
 # watertight against moller; then CUDA arrays in and out (Dr.Jit, DLPack, __cuda_array_interface__)
 step query 60 python3 benchmarks/bench_query.py --backend cuda --out "$work/query.cuda.txt"
 step query_arrays 30 python3 tools/check_query_cuda.py --out "$work/query_arrays.cuda.txt"
+# the memory budget on the card (gridrt.memory), and a frame past it refused in one line (exit 2)
+step memory 30 sh -c 'python3 -c "from gridrt import memory; print(memory.budget(\"cuda\"))";
+  python3 -m gridrt.cli render scenes/Pri_I.toml -o "$0/big.png" --width 20000 --height 20000 --backend cuda;
+  echo "render rc=$?"' "$work"
 # tables last: it stops starting measurements in time to write what it has (the next run resumes)
 step tables 560 python3 -m harness tables --backend cuda --force --no-progress \
   --max-seconds $(( deadline - $(date +%s) - 60 ))
