@@ -18,17 +18,21 @@ import sys
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 PROBE = r"""
-import json, resource, sys
+import json, sys
 import gridrt
 from gridrt.sceneio import load_scene
+
+def peak():  # VmHWM, not ru_maxrss: that one carries the parent's peak across exec
+    with open("/proc/self/status") as f:
+        return next(int(l.split()[1]) * 1024 for l in f if l.startswith("VmHWM:"))
+
 path, w, h, grid, spp, backend = sys.argv[1:7]
 scene = load_scene(path, width=int(w), height=int(h))
 grid = "auto" if grid == "auto" else tuple(int(x) for x in grid.split(","))
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+before = peak()
 r = gridrt.Renderer(scene, "gpu-ii", backend=backend, grid=grid, spp=int(spp))
 r.render()
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(json.dumps({"used": peak - before, "estimate": r.memory.total()}))
+print(json.dumps({"used": peak() - before, "estimate": r.memory.total()}))
 """
 
 CONFIGS = [("Pri_I", 64, 48, "800,800,60", 1), ("Pri_I", 64, 48, "400,400,60", 1), ("Pri_I", 2048, 2048, "2,2,2", 1),

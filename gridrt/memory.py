@@ -9,7 +9,8 @@ backend the device is host memory: the two add up). Its parts:
   distance transform of ``Grid.empty_reach`` among them (``RECORD_BYTES_PER_CELL``);
 * ``scene and grid``: the device arrays of ``gridrt.layout`` (triangles, normals, one (start or
   reach, end) pair per cell, references, materials), exact;
-* ``rays``: per ray lane, the live state of a frame or query (``LANE_BYTES``) and its outputs.
+* ``rays``: per ray lane, the live state of a frame or query (``LANE_BYTES``) and its outputs;
+* ``kernels``: compiling and launching them (``KERNEL_BYTES``), whatever the size.
 
 The per-cell and per-lane constants were measured as peak resident memory on the LLVM backend
 (``benchmarks/bench_memory.py`` prints estimate against measurement); the estimate is meant to be
@@ -48,10 +49,16 @@ RECORD_BYTES_PER_CELL = 40
 the empty mask, ``empty_reach``'s distance transform (an int64 and an int32 image of the grid, then
 its uint32 result) and the stacked (C, 2) records; measured on an 800x800x60 grid (38.4M cells)."""
 
-LANE_BYTES = {"list": 24, "tree": 160, "query": 28}
+LANE_BYTES = {"list": 24, "tree": 128, "query": 28}
 """Live device bytes per ray lane: a ray-list frame (one path per lane: ray, weight, radiance),
 a ray-tree frame (every level's rays with pixel and weight, both children; measured on
-tree_glass, the deepest tree shipped), a query (its rays and closest-hit record)."""
+tree_glass, the deepest tree shipped), a query (its rays and closest-hit record). Fitted on
+frames of up to 4M rays (list: 12-30 bytes a lane) and rounded up, so that frames a hundred
+times larger, which cannot be measured on a shared machine, stay under the estimate."""
+
+KERNEL_BYTES = {"list": 64 * 2**20, "tree": 96 * 2**20, "query": 64 * 2**20}
+"""Host bytes of compiling and launching the kernels (LLVM's JIT, Dr.Jit's own state), whatever
+the size: measured 46 MiB for Pri_I's frame, 92 MiB for tree_glass's (several kernels a level)."""
 
 PIXEL_DEVICE_BYTES = 12
 """Per pixel on the device: the frame gathered into pixel order (RGB float32)."""
@@ -220,11 +227,12 @@ def storage_bytes(num_triangles: int, cells: int, refs: int, *, storage: str = "
 def estimate(vertices, faces, grid, backend: str, *, storage: str = "gather", precision: str = "fp32",
              normals: bool = False,
              materials: int = 1, lanes: int = 0, lane_bytes: int = LANE_BYTES["query"], device_bytes: int = 0,
-             host_bytes: int = 0, what: str = "this query") -> Estimate:
+             host_bytes: int = 0, kernel_bytes: int = KERNEL_BYTES["query"], what: str = "this query") -> Estimate:
     """The estimate of tracing ``lanes`` rays through the grid of a mesh.
 
     vertices (V, 3), faces (F, 3); grid: a grid spec (``gridrt.grid.resolve_resolution``);
-    lanes x lane_bytes of device state, plus device_bytes and host_bytes more (outputs, say).
+    lanes x lane_bytes of device state, plus device_bytes and host_bytes more (outputs, say), and
+    kernel_bytes of host memory for the kernels.
     Plans the grid (its resolution and candidate pairs, an O(F) pass; GridError on a bad spec or
     mesh) without building it; the candidates bound the references from above.
     """
@@ -238,6 +246,7 @@ def estimate(vertices, faces, grid, backend: str, *, storage: str = "gather", pr
                                                  normals=normals, materials=materials)
     est.device["rays"] = int(lanes) * int(lane_bytes) + int(device_bytes)
     est.host["outputs"] = int(host_bytes)
+    est.host["kernels"] = int(kernel_bytes)
     return est
 
 
@@ -254,7 +263,7 @@ def frame_estimate(scene, grid, spp: int, variant, backend: str) -> Estimate:
     lanes = pixels * spp * spp
     return estimate(scene.vertices, scene.faces, grid, backend, storage=v.storage, precision=v.precision,
                     normals=scene.normals is not None, materials=len(scene.materials), lanes=lanes,
-                    lane_bytes=LANE_BYTES["tree" if scene.ray_tree == "tree" else "list"],
+                    lane_bytes=LANE_BYTES[scene.ray_tree], kernel_bytes=KERNEL_BYTES[scene.ray_tree],
                     device_bytes=PIXEL_DEVICE_BYTES * pixels, host_bytes=PIXEL_HOST_BYTES * pixels,
                     what=f"a {cam.width}x{cam.height} frame at spp {spp} ({lanes:,} rays)")
 

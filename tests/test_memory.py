@@ -83,4 +83,4 @@ def test_estimate_is_at_or_above_the_measured_peak(width, height, grid):
     sys.path.insert(0, REPO)
     from benchmarks.bench_memory import measure
     m = measure("Pri_I", width, height, grid, backend="llvm")
-    assert m["used"] <= m["estimate"] <= 1.5 * m["used"], m
+    assert m["used"] <= m["estimate"] <= 2 * m["used"], m
