@@ -173,7 +173,8 @@ def main(argv=None) -> int:
     try:
         with interrupts_as_exceptions():
             return _render(args) if args.command == "render" else _info(args)
-    except Interrupted as e:
+    except (Interrupted, KeyboardInterrupt) as e:  # KeyboardInterrupt: where no handler could be set
+        e = e if isinstance(e, Interrupted) else Interrupted(signal.SIGINT)
         print(f"gridrt {args.command}: {e}", file=sys.stderr)
         return e.status
     except (SceneError, GridError, BackendError, ValueError, OSError) as e:

@@ -73,6 +73,7 @@ class MemoryBudgetError(ValueError):
 
 
 def parse_bytes(text: str) -> int:
+    """Bytes from '17179869184', '16G', '512 MiB', '1.5T' (K, M, G, T: powers of 1024)."""
     m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([KMGT]?)i?B?\s*", text, flags=re.IGNORECASE)
     if not m:
         raise MemoryBudgetError(f"${ENV} must be bytes or a number with K, M, G or T, got {text!r}")
@@ -225,9 +226,9 @@ def storage_bytes(num_triangles: int, cells: int, refs: int, *, storage: str = "
 
 
 def estimate(vertices, faces, grid, backend: str, *, storage: str = "gather", precision: str = "fp32",
-             normals: bool = False,
-             materials: int = 1, lanes: int = 0, lane_bytes: int = LANE_BYTES["query"], device_bytes: int = 0,
-             host_bytes: int = 0, kernel_bytes: int = KERNEL_BYTES["query"], what: str = "this query") -> Estimate:
+             normals: bool = False, materials: int = 1, lanes: int = 0, lane_bytes: int = LANE_BYTES["query"],
+             device_bytes: int = 0, host_bytes: int = 0, kernel_bytes: int = KERNEL_BYTES["query"],
+             what: str = "this query") -> Estimate:
     """The estimate of tracing ``lanes`` rays through the grid of a mesh.
 
     vertices (V, 3), faces (F, 3); grid: a grid spec (``gridrt.grid.resolve_resolution``);

@@ -1,5 +1,6 @@
 """`python -m harness COMMAND ...`: each command lives in the harness module of its name."""
 import importlib
+import signal
 import sys
 
 COMMANDS = {
@@ -31,7 +32,8 @@ def main(argv=None) -> int:
     except (BackendError, ClusterError) as e:  # cannot run here as asked: say why, as a usage error
         print(f"{argv[0]}: {e}", file=sys.stderr)
         return 2
-    except Interrupted as e:  # Ctrl-C or SIGTERM: files being written are left as they were
+    except (Interrupted, KeyboardInterrupt) as e:  # Ctrl-C or SIGTERM: files being written stay as they were
+        e = e if isinstance(e, Interrupted) else Interrupted(signal.SIGINT)
         print(f"{argv[0]}: {e}", file=sys.stderr)
         return e.status
 

@@ -13,6 +13,7 @@ import gridrt
 from gridrt import image
 from gridrt.cli import grid_arg
 from gridrt.cli import main as cli
+from tests.test_bad_input import _FailingOutput
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(REPO, "scenes", "Pri_I.toml")
@@ -67,25 +68,13 @@ def test_ctrl_c_while_rendering_is_one_line_and_status_130(tmp_path, capsys, mon
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
 
 
-class _SignalOnWrite:
+class _SignalOnWrite(_FailingOutput):
     """An OpenImageIO output that opens its file, then receives SIGTERM while writing the pixels."""
-
-    def __init__(self, real):
-        self.real = real
-
-    def open(self, path, spec):
-        return self.real.open(path, spec)
 
     def write_image(self, data):
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(5)
         return False
-
-    def geterror(self):
-        return ""
-
-    def close(self):
-        return self.real.close()
 
 
 @pytest.mark.parametrize("ext", [".exr", ".png"])

@@ -92,3 +92,20 @@ def test_protocol_refuses_zero_frames(warmup, frames):
     from harness.measure import Protocol
     with pytest.raises(ValueError, match="at least 1"):
         Protocol(warmup, frames)
+
+
+@pytest.mark.parametrize("signum, status", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_interrupt_is_one_line_and_its_status(monkeypatch, capsys, signum, status):
+    import os
+    import signal
+    import time
+
+    from harness import tables
+
+    def interrupted(argv):
+        os.kill(os.getpid(), getattr(signal, signum))
+        time.sleep(5)
+        pytest.fail("the signal did not interrupt")
+    monkeypatch.setattr(tables, "main", interrupted)
+    assert harness(["tables"]) == status
+    assert capsys.readouterr().err.strip().splitlines() == [f"tables: interrupted ({signum})"]
