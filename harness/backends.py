@@ -21,7 +21,7 @@ import sys
 
 import numpy as np
 
-from .validate import ROOT, _scene_paths, size_at_width
+from .validate import _scene_paths, size_at_width
 
 DEFAULT_VARIANTS = ("gpu", "gpu-ii", "watertight")
 
