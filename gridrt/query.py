@@ -8,7 +8,6 @@ count, mode and options as an earlier one replays it without tracing Python.
 from __future__ import annotations
 
 import gc
-import os
 from dataclasses import dataclass
 
 import drjit as dr
@@ -17,14 +16,11 @@ import numpy as np
 from . import arrays
 from . import backend as _backend
 from . import intersectors as isect
+from . import memory
+from .memory import MemoryBudgetError
 from .scene import Scene
 
 MODES = ("first", "any", "all")
-
-MEMORY_FRACTION = 0.5
-"""A query refuses to allocate more than this fraction of the memory available when it starts
-(``memory_budget``), unless given its own ``max_bytes``."""
-
 
 @dataclass
 class Hits:
@@ -53,31 +49,8 @@ _MAX_LANES = 2**32 - 1
 """Dr.Jit arrays hold fewer than 2^32 entries."""
 
 
-class QueryMemoryError(MemoryError, ValueError):
+class QueryMemoryError(MemoryError, MemoryBudgetError):
     """A query would need more memory than its budget."""
-
-
-def memory_budget(backend: str) -> int:
-    """Bytes a query may allocate: ``MEMORY_FRACTION`` of the memory available now (the GPU's free
-    memory on CUDA where the driver reports it, else the host's)."""
-    free = None
-    if backend == "cuda":
-        free = _cuda_free_bytes()
-    if free is None:
-        free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    return int(MEMORY_FRACTION * free)
-
-
-def _cuda_free_bytes():
-    import ctypes
-    try:
-        cuda = ctypes.CDLL("libcuda.so.1")
-        free, total = ctypes.c_size_t(), ctypes.c_size_t()
-        if cuda.cuMemGetInfo_v2(ctypes.byref(free), ctypes.byref(total)) == 0:
-            return int(free.value)
-    except OSError:
-        pass
-    return None
 
 
 def query_bytes(rays: int, mode: str, max_hits: int, precision: str, normals=False, points=False,
@@ -271,11 +244,16 @@ class HitQuery:
         hi = self._bound(tmax, "tmax", n, src)
         max_hits = _max_hits(max_hits, n) if mode == "all" else 1
         need = query_bytes(n, mode, max_hits, self.precision, normals, points, host_copy=src is arrays.NUMPY)
-        budget = memory_budget(self.backend) if max_bytes is None else int(max_bytes)
+        if max_bytes is None:
+            limit = memory.budget(self.backend)
+            budget = limit.device if self.backend == "cuda" and limit.device is not None else limit.host
+            source = limit.source
+        else:
+            budget, source = int(max_bytes), "max_bytes"
         if need > budget:
             raise QueryMemoryError(
                 f"mode {mode!r} with max_hits={max_hits:,} for {n:,} rays needs about {need / 2**20:,.0f} MiB, "
-                f"more than the budget of {budget / 2**20:,.0f} MiB ({'max_bytes' if max_bytes is not None else f'{MEMORY_FRACTION:g} of the memory available'}); "
+                f"more than the budget of {budget / 2**20:,.0f} MiB ({source}); "
                 "trace fewer rays per call, lower max_hits or pass a larger max_bytes")
         if n == 0:
             out = self._empty(mode, max_hits, normals, points)
@@ -403,7 +381,7 @@ def intersect(scene_or_vf, origins, directions, tmin=0.0, tmax=np.inf, mode="fir
     (``gridrt.traverse.FAR_CELLS``), miss.
     mode: 'first' (closest hit), 'any' (occlusion only), 'all' (every hit up to max_hits, by t).
     normals, points: also return the geometric normal and the hit point. max_bytes: the memory
-    budget of the results (default ``memory_budget``); a larger need is a ``QueryMemoryError``.
+    budget of the results (default ``gridrt.memory.budget``); a larger need is a ``QueryMemoryError``.
     Build the grid once with ``HitQuery`` when tracing the same geometry repeatedly.
     """
     return HitQuery(scene_or_vf, intersector, grid, backend, precision).run(
