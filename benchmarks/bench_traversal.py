@@ -1,6 +1,6 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles] [--scene Bunny ...] [--variant gpu-ii]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact] [--scene Bunny ...] [--variant gpu-ii]
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
@@ -8,7 +8,8 @@ two triangle tests per loop iteration against one (``traverse.TESTS_PER_ITERATIO
 storage arrays on 64-byte boundaries (``layout._aligned``) against arrays 4 bytes off them, which
 the LLVM backend reads with one gather per record component instead of packet loads; ``tiles``,
 primary rays in strips of ``render.TILE_ROWS`` rows against plain row order (frames only: a
-``HitQuery`` traces rays in the order it is given them).
+``HitQuery`` traces rays in the order it is given them); ``compact``, the ray list as a wavefront of
+compacted shadow and secondary rays against one kernel (``Renderer(compact=...)``; frames only).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
@@ -32,7 +33,10 @@ sys.path.insert(0, ROOT)
 
 
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
-         "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows"}
+         "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
+         "compact": "compacted wavefront against one kernel"}
+FRAMES_ONLY = ("tiles", "compact")
+"""Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
 
 
 def knob(name: str, on: bool, backend: str):
@@ -43,6 +47,8 @@ def knob(name: str, on: bool, backend: str):
     from gridrt import layout, render, traverse
     if name == "skip":
         return contextlib.nullcontext(), {"skip_empty": on}
+    if name == "compact":
+        return contextlib.nullcontext(), {"compact": on}
     if name == "tests":
         return mock.patch.dict(traverse.TESTS_PER_ITERATION, {backend: 2 if on else 1}), {}
     if on:  # the other knobs are on in the tracer as it stands
@@ -134,7 +140,7 @@ def main(argv=None) -> int:
         w, h = scene.camera.width, scene.camera.height
         r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames), a.knob)
         rays = "-"
-        if a.knob != "tiles":
+        if a.knob not in FRAMES_ONLY:
             rate, same_hits = hit_rates(scene, backend, a.frames, a.knob)
             rays = (f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} "
                     f"{str(same_hits):>9}")

@@ -38,6 +38,9 @@ class FrameInputs:
     def __init__(self, storage: Storage | None = None, opaque: dict | None = None):
         self.storage, self.opaque = storage, opaque
 
+COMPACT_BY_BACKEND = {"llvm": False, "cuda": False}
+"""Whether frames trace the ray list as a compacted wavefront (``Shader._trace_compacted``)."""
+
 
 class Renderer:
     """Renders one scene with one variant.
@@ -46,7 +49,8 @@ class Renderer:
     (the variant's own, else $GRIDRT_BACKEND, else CUDA when present); grid: a grid spec overriding
     the scene's; general: compile every effect even where the scene does not use it; skip_empty:
     jump over blocks of empty cells (False: the paper's plain 3D-DDA, the same image; None: the
-    backend's default, ``gridrt.traverse.SKIP_EMPTY_BY_BACKEND``).
+    backend's default, ``gridrt.traverse.SKIP_EMPTY_BY_BACKEND``); compact: trace the ray list as a
+    wavefront of compacted shadow and secondary rays (the same image; None: ``COMPACT_BY_BACKEND``).
 
     ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
     frame's wall and kernel seconds, and (after ``count_rays()``, or any ray-tree frame) the rays
@@ -54,7 +58,7 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
-                 spp=None, freeze=True, skip_empty=None):
+                 spp=None, freeze=True, skip_empty=None, compact=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -85,6 +89,7 @@ class Renderer:
         # Fixed now: frames that are traced anew (CUDA textures) must keep what the first one had.
         self._per_iteration = TESTS_PER_ITERATION[self.backend]
         self._tile_rows = TILE_ROWS
+        self.compact = COMPACT_BY_BACKEND[self.backend] if compact is None else bool(compact)
         opaque = None
         if not self.variant.literals:
             V, F = self.types.Vec3, self.types.Float
@@ -121,7 +126,7 @@ class Renderer:
         constants = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
         traverser = Traverser(inputs.storage, constants, self.variant.intersector, self.skip_empty,
                               self._per_iteration)
-        return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general)
+        return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general, compact=self.compact)
 
     def _camera_values(self) -> dict:
         cam = self.scene.camera

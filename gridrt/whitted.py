@@ -6,7 +6,8 @@ loop, a scene without mirrors no reflection path. ``general=True`` keeps every e
 tests use to show that specialisation changes the kernel and not the image.
 
 Two ray trees: ``trace_list`` (the paper's: one secondary ray per hit, a symbolic loop over
-bounces inside one kernel) and ``trace_tree`` (both rays followed, as a wavefront: each level's
+bounces inside one kernel; or, with ``compact``, a wavefront that keeps SIMD packets full, see
+``Shader._trace_compacted``) and ``trace_tree`` (both rays followed, as a wavefront: each level's
 rays are compacted with ``dr.compress`` and shaded in one pass, results scattered to pixels).
 """
 from __future__ import annotations
@@ -36,11 +37,15 @@ class Shader:
 
     scene: the Scene (lights, ambient, background, features); traverser: a ``Traverser``;
     opaque: None to bake lights and colours into the kernel as literals, else the arrays of
-    ``Shader.opaque(scene, types)`` (kernel parameters, as RT(GPU) keeps them in global memory).
+    ``Shader.opaque(scene, types)`` (kernel parameters, as RT(GPU) keeps them in global memory);
+    compact: trace the ray list as a wavefront whose shadow and secondary rays are compacted
+    (``_trace_compacted``; the same image bit for bit).
     """
 
-    def __init__(self, scene: Scene, traverser: Traverser, opaque: dict | None = None, general: bool = False):
+    def __init__(self, scene: Scene, traverser: Traverser, opaque: dict | None = None, general: bool = False,
+                 compact: bool = False):
         self.tr = traverser
+        self.compact = bool(compact)
         self.s = traverser.s
         self.t = traverser.t
         self.features = self.compiled_features(scene, general)
@@ -104,10 +109,7 @@ class Shader:
             seg = pos - o
             dist = dr.norm(seg)
             sdir = seg / dist
-            if self.features["transmittance"]:
-                shadow = self.tr.transmittance(o, sdir, 0.0, dist, lit)
-            else:
-                shadow = dr.select(self.tr.occluded(o, sdir, 0.0, dist, lit), 0.0, 1.0)
+            shadow = self._shadow(o, sdir, dist, lit)
             colour = h.mat.kd * dr.maximum(ndl, 0.0)
             if self.features["specular"]:
                 refl = 2.0 * ndl * h.n - ldir
@@ -115,6 +117,26 @@ class Shader:
                 spec = dr.select(h.mat.ns == 0, 1.0, dr.power(rv, h.mat.ns))
                 colour += h.mat.ks * spec
             out += dr.select(lit, colour * intensity * (shadow / r2), 0.0)
+        return out
+
+    def _shadow(self, o, sdir, dist, lit):
+        """Fraction of light along each lit shadow ray (Float; 1 on unlit lanes when compacting).
+
+        Compacting gathers the lit lanes into full packets (``dr.compress``, which keeps their
+        order, so a packet's rays stay neighbours), traces them there and scatters the answers
+        back; each lane computes what it would in place, so the image is the same bit for bit.
+        """
+        def trace(o, sdir, dist, lit):
+            if self.features["transmittance"]:
+                return self.tr.transmittance(o, sdir, 0.0, dist, lit)
+            return dr.select(self.tr.occluded(o, sdir, 0.0, dist, lit), 0.0, 1.0)
+        if not self.compact:
+            return trace(o, sdir, dist, lit)
+        dr.eval(o, sdir, dist, lit)  # one kernel for all, before compress and the gathers read them
+        idx, real = _compress(lit)
+        g = lambda x: dr.gather(type(x), x, idx)
+        out = dr.full(self.t.Float, 1.0, dr.width(lit))
+        dr.scatter(out, trace(g(o), g(sdir), g(dist), real), idx, real)
         return out
 
     def shadow_rays(self, h: Hit, active):
@@ -142,13 +164,70 @@ class Shader:
         return self.max_depth > 0 and (self.features["reflection"] or self.features["refraction"])
 
     # -- the ray list (the paper's) ---------------------------------------------------------------
-    @dr.syntax
+    def secondary(self, d, h: Hit):
+        """The one secondary ray of the ray list at h: (direction, weight, mirror); weight 0: none."""
+        m = self.t.m
+        nd = self.t.Vec3(d)
+        w = self.t.Float(0)
+        mirror = m.Bool(False)
+        if self.features["reflection"]:
+            mirror = h.mat.kr > 0
+            nd = dr.select(mirror, self.reflect(d, h.n), nd)
+            w = dr.select(mirror, h.mat.kr, w)
+        if self.features["refraction"]:
+            glass = (w == 0) & (h.mat.opacity < 1)
+            nd = dr.select(glass, self.refract(d, h), nd)
+            w = dr.select(glass, 1.0 - h.mat.opacity, w)
+        return nd, w, mirror
+
     def trace_list(self, o, d, active=True, count=False):
         """Radiance (Vec3) along primary rays o + t d (unit d), following one secondary ray per hit.
 
         count=True also returns the rays each lane cast, by kind (dict of UInt32), compiled in
-        only then.
+        only then (by the one-kernel form, which casts the same rays).
         """
+        if self.compact and not count and active is True:
+            return self._trace_compacted(o, d)
+        return self._trace_in_one_kernel(o, d, active, count)
+
+    def _trace_compacted(self, o, d):
+        """``trace_list`` as a wavefront: one pass per depth, over the rays still alive.
+
+        In one kernel a SIMD packet keeps its 16 lanes until its last ray ends, idle lanes and
+        all, and runs the shadow loops with the unlit lanes masked off. Here each depth's rays are
+        gathered into full packets (``dr.compress``) and traced in kernels of their own, and so
+        are the shadow rays (``_shadow``). Contributions are added to each pixel in the order of
+        the one-kernel form, so the image is the same bit for bit.
+        """
+        V, F, U = self.t.Vec3, self.t.Float, self.t.m.UInt32
+        n = dr.width(o)
+        radiance = dr.zeros(V, n)
+        lane = dr.arange(U, n)
+        weight = dr.full(F, 1.0, n)
+        real = self.t.m.Bool(True)
+        for depth in range(self.max_depth + 1 if self.bounces else 1):
+            hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, real)
+            h = self.surface(tri, u, v, d, hit)
+            dr.eval(hit, h)
+            if not self.bounces:
+                return dr.select(hit, self.local(h, d, hit), self.background)
+            L = dr.select(hit, self.local(h, d, hit), self.background) * weight
+            # Gather, add, scatter: a frozen frame cannot replay dr.compress after a scatter_add
+            # on LLVM without tracing the frame anew (Dr.Jit 1.5 must dry-run it).
+            dr.scatter(radiance, dr.gather(V, radiance, lane, real) + L, lane, real)
+            if depth == self.max_depth:
+                break
+            nd, w, _ = self.secondary(d, h)
+            alive = hit & (w > 0)
+            o, d, weight = self.offset(h.p, h.ng, nd), nd, weight * w
+            dr.eval(alive, o, d, weight, radiance)
+            idx, real = _compress(alive)
+            g = lambda x: dr.gather(type(x), x, idx)
+            lane, o, d, weight = g(lane), g(o), g(d), g(weight)
+        return radiance
+
+    @dr.syntax
+    def _trace_in_one_kernel(self, o, d, active=True, count=False):
         t, m = self.t, self.t.m
         V, F = t.Vec3, t.Float
         radiance = V(0)
@@ -167,17 +246,7 @@ class Shader:
                 radiance += dr.select(alive, self.local(h, d, alive) * weight, 0.0)
                 if count:
                     shadow += self.shadow_rays(h, alive)
-                nd = V(d)
-                w = F(0)
-                mirror = m.Bool(False)
-                if self.features["reflection"]:
-                    mirror = h.mat.kr > 0
-                    nd = dr.select(mirror, self.reflect(d, h.n), nd)
-                    w = dr.select(mirror, h.mat.kr, w)
-                if self.features["refraction"]:
-                    glass = (w == 0) & (h.mat.opacity < 1)
-                    nd = dr.select(glass, self.refract(d, h), nd)
-                    w = dr.select(glass, 1.0 - h.mat.opacity, w)
+                nd, w, mirror = self.secondary(d, h)
                 depth += 1
                 alive &= (w > 0) & (depth <= self.max_depth)
                 if count:
@@ -241,6 +310,15 @@ class Shader:
             for k, c in kinds.items():
                 count[k] = count.get(k, 0) + c
         return image
+
+
+def _compress(mask):
+    """(idx, real): the lanes where ``mask`` holds, in order, and lane 0 always, with ``real``
+    masking the first kind. The extra lane keeps every pass non-empty: Dr.Jit cannot combine an
+    empty array with a literal, and a frozen frame must replay whatever a pass holds."""
+    first = dr.arange(dr.uint32_array_t(type(mask)), dr.width(mask)) == 0
+    idx = dr.compress(mask | first)
+    return idx, dr.gather(type(mask), mask, idx)
 
 
 def _concat(arrays):

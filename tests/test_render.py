@@ -234,3 +234,20 @@ def test_tile_order_covers_every_pixel_once(width, height):
     assert np.array_equal(np.sort(pixel_of_lane), np.arange(width * height))
     back = r._in_pixel_order(m.UInt32(pixel_of_lane)).numpy()
     assert np.array_equal(back, np.arange(width * height))
+
+
+@pytest.mark.parametrize("variant", ["gpu-ii", "cpu-ii"])
+def test_compacted_wavefront_keeps_the_image(variant):
+    """The ray list traced as a wavefront of compacted shadow and secondary rays (every effect:
+    mirrors, glass, transmittance through glass, deeper than most rays go) gives the
+    one-kernel image bit for bit, and its frozen frame is recorded once."""
+    scene = all_effects_scene(32, 24).replace(max_depth=7)
+    one = Renderer(scene, variant, backend="llvm", compact=False)
+    wave = Renderer(scene, variant, backend="llvm", compact=True)
+    frames = [wave.render() for _ in range(3)]
+    ref = one.render()
+    assert wave.recordings == 1 and wave.stats["kernels"] > one.stats["kernels"]  # passes of their own
+    for img in frames:
+        assert np.array_equal(img, ref)
+    diffuse = diffuse_only_scene()
+    assert np.array_equal(render(diffuse, variant, compact=True), render(diffuse, variant, compact=False))
