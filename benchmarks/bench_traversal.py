@@ -9,7 +9,10 @@ storage arrays on 64-byte boundaries (``layout._aligned``) against arrays 4 byte
 the LLVM backend reads with one gather per record component instead of packet loads; ``tiles``,
 primary rays in strips of ``render.TILE_ROWS`` rows against plain row order (frames only: a
 ``HitQuery`` traces rays in the order it is given them); ``compact``, the ray list as a wavefront of
-compacted shadow and secondary rays against one kernel (``Renderer(compact=...)``; frames only).
+compacted shadow and secondary rays against one kernel (``Renderer(compact=...)``; frames only);
+``block``, Dr.Jit's LLVM block size (lanes per task of its thread pool) at ``BLOCK_ON`` against its
+default, set around every frame and every call (it is a process-wide setting of drjit-core, which
+Python does not expose: ``llvm_block_size`` calls it through ctypes).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
@@ -34,9 +37,33 @@ sys.path.insert(0, ROOT)
 
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
          "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
-         "compact": "compacted wavefront against one kernel"}
+         "compact": "compacted wavefront against one kernel", "block": "LLVM block size 4096 against the default"}
 FRAMES_ONLY = ("tiles", "compact")
 """Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
+PER_CALL = ("block",)
+"""Knobs read at every kernel launch, not when a renderer is built: set around each timed call."""
+BLOCK_ON = 4096
+
+
+@contextlib.contextmanager
+def llvm_block_size(size: int):
+    """Dr.Jit's LLVM block size set to ``size`` inside the context (drjit-core's
+    ``jit_llvm_set_block_size``; Dr.Jit 1.5's Python API has no setter)."""
+    import ctypes
+
+    import drjit as dr
+    lib = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
+    try:
+        get, put = lib._Z19jit_llvm_block_sizev, lib._Z23jit_llvm_set_block_sizej
+    except AttributeError as e:
+        raise RuntimeError(f"this drjit-core has no jit_llvm_(set_)block_size: {e}") from None
+    get.restype, put.argtypes = ctypes.c_uint32, [ctypes.c_uint32]
+    old = get()
+    put(size)
+    try:
+        yield
+    finally:
+        put(old)
 
 
 def knob(name: str, on: bool, backend: str):
@@ -49,6 +76,8 @@ def knob(name: str, on: bool, backend: str):
         return contextlib.nullcontext(), {"skip_empty": on}
     if name == "compact":
         return contextlib.nullcontext(), {"compact": on}
+    if name == "block":
+        return (llvm_block_size(BLOCK_ON) if on else contextlib.nullcontext()), {}
     if name == "tests":
         return mock.patch.dict(traverse.TESTS_PER_ITERATION, {backend: 2 if on else 1}), {}
     if on:  # the other knobs are on in the tracer as it stands
@@ -57,6 +86,11 @@ def knob(name: str, on: bool, backend: str):
         aligned = layout._aligned
         return mock.patch.object(layout, "_aligned", lambda a, dtype, align=64: _misaligned(aligned(a, dtype, align))), {}
     return mock.patch.object(render, "TILE_ROWS", 1), {}
+
+
+def per_call(name: str, on: bool, backend: str):
+    """The knob's setting for one timed call (a no-op for knobs set when building)."""
+    return knob(name, on, backend)[0] if name in PER_CALL else contextlib.nullcontext()
 
 
 def _misaligned(a: np.ndarray) -> np.ndarray:
@@ -81,7 +115,8 @@ def frames(scene, variant, backend, protocol, name):
 
     def render(on):
         def run():
-            images[on] = rs[on].render()
+            with per_call(name, on, backend):
+                images[on] = rs[on].render()
             return {"wall": rs[on].stats["frame_seconds"], "kernel": rs[on].stats["kernel_seconds"]}
         return run
     t = time_interleaved({on: render(on) for on in rs}, protocol)
@@ -104,9 +139,10 @@ def hit_rates(scene, backend, repeats, name):
     for i in range(repeats + 1):
         for on, q in qs.items():
             t0 = time.perf_counter()
-            res = q.traverser.closest(O, D)
-            dr.eval(res)
-            dr.sync_thread()
+            with per_call(name, on, backend):
+                res = q.traverser.closest(O, D)
+                dr.eval(res)
+                dr.sync_thread()
             if i:
                 secs[on].append(time.perf_counter() - t0)
             else:

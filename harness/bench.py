@@ -101,9 +101,15 @@ def frames(scene, backend: str, variant: str, frames: int, warmup: int) -> dict:
 
     ref = mr.Reference(scene, variant=mr.VARIANTS[backend])
     mi_img = ref.render()
-    ref.render(frozen=True)  # records, and checks the replay against mi_img bit for bit
-    cast = mitsuba_cast(ref)
-    cast_img = cast()
+    contenders = {"traced": _timed(ref.render)}
+    try:  # Mitsuba frozen wherever it freezes
+        ref.render(frozen=True)  # records, and checks the replay against mi_img bit for bit
+        cast = mitsuba_cast(ref)
+        cast_img = cast()
+        contenders.update(frozen=_timed(lambda: ref.render(frozen=True)), cast=_timed(cast))
+        frozen_error = None
+    except RuntimeError as e:
+        frozen_error = f"{type(e).__name__}: {e}"
     r = gridrt.Renderer(scene, variant, backend=backend)
     last = {}
 
@@ -112,16 +118,16 @@ def frames(scene, backend: str, variant: str, frames: int, warmup: int) -> dict:
         last["img"] = r.render()
         return {"wall": time.perf_counter() - t0, "kernel": r.stats["kernel_seconds"]}
 
-    timed = time_interleaved({"gridrt": gridrt_frame, "frozen": _timed(lambda: ref.render(frozen=True)),
-                              "traced": _timed(ref.render), "cast": _timed(cast)}, Protocol(warmup, frames))
+    timed = time_interleaved({"gridrt": gridrt_frame, **contenders}, Protocol(warmup, frames))
     med = {k: _median(v, "wall_s") for k, v in timed.items()}
     kern = {k: _median(v, "kernel_s") for k, v in timed.items()}
     return {"gridrt_frame_s": med["gridrt"], "gridrt_kernel_s": kern["gridrt"],
-            "gridrt_frozen": r.frozen, "mitsuba_frozen_s": med["frozen"], "mitsuba_traced_s": med["traced"],
-            "mitsuba_cast_s": med["cast"], "mitsuba_frozen_kernel_s": kern["frozen"],
-            "mitsuba_cast_kernel_s": kern["cast"], "grid": list(r.grid.stats.resolution),
+            "gridrt_frozen": r.frozen, "mitsuba_frozen_s": med.get("frozen"), "mitsuba_traced_s": med["traced"],
+            "mitsuba_cast_s": med.get("cast"), "mitsuba_frozen_kernel_s": kern.get("frozen"),
+            "mitsuba_cast_kernel_s": kern.get("cast"), "mitsuba_frozen_error": frozen_error,
+            "grid": list(r.grid.stats.resolution),
             "psnr_srgb_vs_mitsuba": float(metrics.psnr_srgb(last["img"], mi_img)),
-            "mitsuba_cast_max_abs": float(np.max(np.abs(cast_img - mi_img)))}
+            "mitsuba_cast_max_abs": None if frozen_error else float(np.max(np.abs(cast_img - mi_img)))}
 
 
 def _preliminary(mi_scene, ray):
@@ -252,6 +258,8 @@ def main(argv=None) -> int:
                                                                             ("cast", 11)))
               + f" {gk:>13.1f} {mk:>9.1f} {gk / mk:>6.2f} {fr and gk / fr:>12.2f} "
               f"{row['psnr_srgb_vs_mitsuba']:>6.1f}", flush=True)
+        if row["mitsuba_frozen_error"]:
+            print(f"  Mitsuba's render did not freeze here: {row['mitsuba_frozen_error']}", flush=True)
         gc.collect()
     print("\nClosest hits, rays on the device, both calls frozen: Mrays/s from wall time per call | from kernel time")
     print(f"{'scene':<10} {'rays':>10} {'gridrt':>8} {'Mitsuba':>8} {'ratio':>6} | {'gridrt':>8} {'Mitsuba':>8} {'ratio':>6}")

@@ -41,3 +41,16 @@ def test_hit_rates_time_both_frozen_calls_at_every_size(scene):
         for k in ("gridrt_mrays", "gridrt_kernel_mrays", "mitsuba_mrays"):
             assert r[k] > 0, (size, k)
     assert row["rays"] == 16 * 12 and row["gridrt_mrays"] == row["hits_16x12"]["gridrt_mrays"]
+
+
+def test_bench_reports_a_render_that_does_not_freeze(scene, monkeypatch):
+    traced = mr.Reference.render
+
+    def no_freeze(self, frozen=False):
+        if frozen:
+            raise RuntimeError("cannot record")
+        return traced(self)
+    monkeypatch.setattr(mr.Reference, "render", no_freeze)
+    row = bench.frames(scene, "llvm", "cpu-ii", frames=1, warmup=1)
+    assert row["mitsuba_frozen_s"] is None and row["mitsuba_cast_s"] is None and row["mitsuba_traced_s"] > 0
+    assert "cannot record" in row["mitsuba_frozen_error"]

@@ -49,6 +49,7 @@ step resources 60 python3 tools/kernel_resources.py --scene Pri_V Bunny Dragon -
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
   --skip both --json "$work/hits.json"
 step skip 80 python3 benchmarks/bench_traversal.py --backend cuda --frames 10
+step compact 80 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob compact --frames 10
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
