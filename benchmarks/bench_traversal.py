@@ -12,7 +12,9 @@ primary rays in strips of ``render.TILE_ROWS`` rows against plain row order (fra
 compacted shadow and secondary rays against one kernel (``Renderer(compact=...)``; frames only);
 ``block``, Dr.Jit's LLVM block size (lanes per task of its thread pool) at ``BLOCK_ON`` against its
 default, set around every frame and every call (it is a process-wide setting of drjit-core, which
-Python does not expose: ``llvm_block_size`` calls it through ctypes).
+Python does not expose: ``llvm_block_size`` calls it through ctypes); ``threads``, Dr.Jit's thread
+pool at ``THREADS_ON`` workers against its default (one per core; ``dr.set_thread_count``, set
+around every call, outside the time taken).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
@@ -37,12 +39,26 @@ sys.path.insert(0, ROOT)
 
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
          "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
-         "compact": "compacted wavefront against one kernel", "block": "LLVM block size 4096 against the default"}
+         "compact": "compacted wavefront against one kernel", "block": "LLVM block size 4096 against the default",
+         "threads": "1 pool thread against the default"}
 FRAMES_ONLY = ("tiles", "compact")
 """Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
-PER_CALL = ("block",)
+PER_CALL = ("block", "threads")
 """Knobs read at every kernel launch, not when a renderer is built: set around each timed call."""
 BLOCK_ON = 4096
+THREADS_ON = 1
+
+
+@contextlib.contextmanager
+def thread_count(n: int):
+    """Dr.Jit's thread pool at ``n`` workers inside the context."""
+    import drjit as dr
+    old = dr.thread_count()
+    dr.set_thread_count(n)
+    try:
+        yield
+    finally:
+        dr.set_thread_count(old)
 
 
 @contextlib.contextmanager
@@ -78,6 +94,8 @@ def knob(name: str, on: bool, backend: str):
         return contextlib.nullcontext(), {"compact": on}
     if name == "block":
         return (llvm_block_size(BLOCK_ON) if on else contextlib.nullcontext()), {}
+    if name == "threads":
+        return (thread_count(THREADS_ON) if on else contextlib.nullcontext()), {}
     if name == "tests":
         return mock.patch.dict(traverse.TESTS_PER_ITERATION, {backend: 2 if on else 1}), {}
     if on:  # the other knobs are on in the tracer as it stands
@@ -138,13 +156,14 @@ def hit_rates(scene, backend, repeats, name):
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):
         for on, q in qs.items():
-            t0 = time.perf_counter()
-            with per_call(name, on, backend):
+            with per_call(name, on, backend):  # set outside the time taken
+                t0 = time.perf_counter()
                 res = q.traverser.closest(O, D)
                 dr.eval(res)
                 dr.sync_thread()
+                dt = time.perf_counter() - t0
             if i:
-                secs[on].append(time.perf_counter() - t0)
+                secs[on].append(dt)
             else:
                 hits[on] = [a.numpy() for a in res]
     same = all(np.array_equal(a, b) for a, b in zip(hits[False], hits[True]))
