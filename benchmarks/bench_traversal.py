@@ -10,9 +10,9 @@ the LLVM backend reads with one gather per record component instead of packet lo
 primary rays in strips of ``render.TILE_ROWS`` rows against plain row order (frames only: a
 ``HitQuery`` traces rays in the order it is given them); ``compact``, the ray list as a wavefront of
 compacted shadow and secondary rays against one kernel (``Renderer(compact=...)``; frames only);
-``block``, Dr.Jit's LLVM block size (lanes per task of its thread pool) at ``BLOCK_ON`` against its
-default, set around every frame and every call (it is a process-wide setting of drjit-core, which
-Python does not expose: ``llvm_block_size`` calls it through ctypes); ``threads``, Dr.Jit's thread
+``block``, Dr.Jit's LLVM block size (lanes per task of its thread pool) at
+``gridrt.backend.LLVM_BLOCK_SIZE``, which frames set around their launches, against Dr.Jit's
+default (the hit rates set it around each call, as a ``HitQuery`` does not set it itself); ``threads``, Dr.Jit's thread
 pool at ``THREADS_ON`` workers against its default (one per core; ``dr.set_thread_count``, set
 around every call, outside the time taken).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
@@ -39,13 +39,12 @@ sys.path.insert(0, ROOT)
 
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
          "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
-         "compact": "compacted wavefront against one kernel", "block": "LLVM block size 4096 against the default",
+         "compact": "compacted wavefront against one kernel", "block": "gridrt's LLVM block size against Dr.Jit's default",
          "threads": "1 pool thread against the default"}
 FRAMES_ONLY = ("tiles", "compact")
 """Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
 PER_CALL = ("block", "threads")
 """Knobs read at every kernel launch, not when a renderer is built: set around each timed call."""
-BLOCK_ON = 4096
 THREADS_ON = 1
 
 
@@ -62,24 +61,13 @@ def thread_count(n: int):
 
 
 @contextlib.contextmanager
-def llvm_block_size(size: int):
-    """Dr.Jit's LLVM block size set to ``size`` inside the context (drjit-core's
-    ``jit_llvm_set_block_size``; Dr.Jit 1.5's Python API has no setter)."""
-    import ctypes
-
-    import drjit as dr
-    lib = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
-    try:
-        get, put = lib._Z19jit_llvm_block_sizev, lib._Z23jit_llvm_set_block_sizej
-    except AttributeError as e:
-        raise RuntimeError(f"this drjit-core has no jit_llvm_(set_)block_size: {e}") from None
-    get.restype, put.argtypes = ctypes.c_uint32, [ctypes.c_uint32]
-    old = get()
-    put(size)
-    try:
+def block_size(on: bool):
+    """gridrt's LLVM block size (on) or Dr.Jit's default (off), for frames (which set it around
+    their launches from ``gridrt.backend.LLVM_BLOCK_SIZE``) and for the hit rates' bare calls."""
+    from gridrt import backend
+    size = backend.LLVM_BLOCK_SIZE if on else None
+    with mock.patch.object(backend, "LLVM_BLOCK_SIZE", size), backend.llvm_block_size(size):
         yield
-    finally:
-        put(old)
 
 
 def knob(name: str, on: bool, backend: str):
@@ -93,7 +81,7 @@ def knob(name: str, on: bool, backend: str):
     if name == "compact":
         return contextlib.nullcontext(), {"compact": on}
     if name == "block":
-        return (llvm_block_size(BLOCK_ON) if on else contextlib.nullcontext()), {}
+        return block_size(on), {}
     if name == "threads":
         return (thread_count(THREADS_ON) if on else contextlib.nullcontext()), {}
     if name == "tests":

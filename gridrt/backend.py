@@ -9,6 +9,8 @@ process ("LLVM ERROR: Cannot select ... fminimum") on Mitsuba's kernels; 19 work
 """
 from __future__ import annotations
 
+import contextlib
+import functools
 import glob
 import os
 import re
@@ -148,3 +150,48 @@ def device_name(backend: str) -> str:
     except OSError:
         pass
     return f"{model}, {os.cpu_count()} cores"
+
+
+LLVM_BLOCK_SIZE = 4096
+"""Lanes per task of Dr.Jit's LLVM thread pool while gridrt's frames run (None: Dr.Jit's default,
+16384). A frame of a few hundred thousand lanes makes only a handful of default blocks, which two
+cores share unevenly: 4096 measured frames 0.99-1.25x and primary rays 1.03-1.27x at half the
+paper's resolutions (``benchmarks/bench_traversal.py --knob block``, docs/performance.md)."""
+
+
+@contextlib.contextmanager
+def llvm_block_size(size: int | None):
+    """Dr.Jit's LLVM block size set to ``size`` inside the context and restored after it.
+
+    The setting is process-wide and read at each kernel launch (replays of frozen functions
+    included), so it is set around gridrt's own launches only: other Dr.Jit users in the process
+    (Mitsuba) keep theirs. Dr.Jit 1.5's Python API has no setter; drjit-core exports one
+    (``jit_llvm_set_block_size``), called through ctypes. A no-op for size None or a drjit-core
+    without it.
+    """
+    fns = _block_size_functions() if size else None
+    if fns is None:
+        yield
+        return
+    get, put = fns
+    old = get()
+    put(int(size))
+    try:
+        yield
+    finally:
+        put(old)
+
+
+@functools.cache
+def _block_size_functions():
+    import ctypes
+
+    import drjit as dr
+    try:
+        lib = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
+        get, put = lib._Z19jit_llvm_block_sizev, lib._Z23jit_llvm_set_block_sizej  # C++ names
+    except (OSError, AttributeError):
+        return None
+    get.restype, get.argtypes = ctypes.c_uint32, []
+    put.restype, put.argtypes = None, [ctypes.c_uint32]
+    return get, put

@@ -226,7 +226,8 @@ class Renderer:
 
     def render(self) -> np.ndarray:
         """One frame: (H, W, 3) float32 linear RGB."""
-        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+        block = _backend.LLVM_BLOCK_SIZE if self.backend == "llvm" else None
+        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True), _backend.llvm_block_size(block):
             dr.kernel_history()  # drop older entries
             t0 = time.perf_counter()
             if self.scene.ray_tree == "tree":

@@ -251,3 +251,26 @@ def test_compacted_wavefront_keeps_the_image(variant):
         assert np.array_equal(img, ref)
     diffuse = diffuse_only_scene()
     assert np.array_equal(render(diffuse, variant, compact=True), render(diffuse, variant, compact=False))
+
+
+def test_frames_set_their_block_size_and_restore_it(monkeypatch):
+    """A frame launches with gridrt's LLVM block size and gives the process back Dr.Jit's; the
+    block size moves work between threads, not the answer."""
+    from gridrt import backend
+    fns = backend._block_size_functions()
+    if fns is None:
+        pytest.skip("this drjit-core exports no block size setter")
+    get, _ = fns
+    before = get()
+    seen = []
+    real = backend.llvm_block_size
+
+    def spy(size):
+        seen.append(size)
+        return real(size)
+    monkeypatch.setattr(backend, "llvm_block_size", spy)
+    scene = all_effects_scene(32, 24)
+    img = Renderer(scene, "cpu-ii", backend="llvm").render()
+    assert seen == [backend.LLVM_BLOCK_SIZE] and get() == before
+    monkeypatch.setattr(backend, "LLVM_BLOCK_SIZE", None)
+    assert np.array_equal(Renderer(scene, "cpu-ii", backend="llvm").render(), img)
