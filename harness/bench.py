@@ -1,6 +1,6 @@
 """``python -m harness bench``: gridrt against Mitsuba 3 on identical work, side by side in one run.
 
-    python -m harness bench [--scene NAME ...] [--backend llvm|cuda] [--frames N] [--scale S | --size WxH]
+    python -m harness bench [--scene NAME ...] [--backend llvm|cuda] [--frames N] [--scale S]
                             [--variant gpu-ii] [--json PATH]
 
 Per scene, at the paper's resolution times --scale, timed frame by frame in turn (medians after
@@ -192,26 +192,15 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def scaled_scene(name: str, scale: float = 1.0, grid: str = "auto", size: tuple[int, int] | None = None):
-    """scenes/<name>.toml at its resolution times ``scale``, or at ``size`` (width, height) with
-    its vertical field of view; grid 'auto', 'scene' (the file's) or N."""
+def scaled_scene(name: str, scale: float = 1.0, grid: str = "auto"):
+    """scenes/<name>.toml at its resolution times ``scale``; grid 'auto', 'scene' (the file's) or N."""
     from gridrt.sceneio import load_scene
     path = os.path.join(ROOT, "scenes", f"{name}.toml")
     base = load_scene(path)
-    w, h = size or (max(1, round(base.camera.width * scale)), max(1, round(base.camera.height * scale)))
+    w = max(1, round(base.camera.width * scale))
+    h = max(1, round(base.camera.height * scale))
     spec = None if grid == "scene" else grid
     return load_scene(path, width=w, height=h, grid=spec)
-
-
-def _size_arg(text: str) -> tuple[int, int]:
-    """'WxH' with W, H >= 1."""
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 640x480, got {text!r}") from None
-    if w < 1 or h < 1:
-        raise argparse.ArgumentTypeError(f"width and height must be >= 1, got {text!r}")
-    return w, h
 
 
 def _grid_arg(text: str):
@@ -235,8 +224,6 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=flags.positive_int, default=10)
     ap.add_argument("--warmup", type=flags.count, default=2)
     ap.add_argument("--scale", type=flags.positive_float, default=1.0, help="resolution factor (default 1: the paper's)")
-    ap.add_argument("--size", type=_size_arg, help="WxH for every scene instead of --scale (vertical field "
-                    "of view kept)")
     ap.add_argument("--grid", type=_grid_arg, default="auto",
                     help="grid spec for gridrt: 'auto' (default), 'scene' (the file's, i.e. the paper's best), or N")
     ap.add_argument("--hit-sizes", nargs="+", default=[(640, 480), (1920, 1080)], type=_size,
@@ -256,7 +243,7 @@ def main(argv=None) -> int:
     rows = []
     fps = lambda seconds: 1 / seconds if seconds else float("nan")  # noqa: E731
     for name in names:
-        scene = scaled_scene(name, a.scale, a.grid, a.size)
+        scene = scaled_scene(name, a.scale, a.grid)
         w, h = scene.camera.width, scene.camera.height
         row = {"scene": name, "width": w, "height": h, "backend": backend, "variant": a.variant}
         row.update(frames(scene, backend, a.variant, a.frames, a.warmup))
