@@ -1,6 +1,6 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact] [--scene Bunny ...] [--variant gpu-ii]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads] [--scene Bunny ...]
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
