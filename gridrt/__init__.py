@@ -6,7 +6,8 @@ from .scene import Camera, Light, Material, Scene, SceneError
 __all__ = ["BackendError", "Camera", "Light", "Material", "Scene", "SceneError"]
 from .query import HitQuery, Hits, intersect
 from .render import Renderer
-from .sceneio import load_scene, read_mtl, read_obj
+from .sceneio import load_scene, read_mesh, read_mtl, read_obj
 from . import trimesh, variants
 
-__all__ += ["HitQuery", "Hits", "intersect", "load_scene", "read_mtl", "read_obj", "Renderer", "trimesh", "variants"]
+__all__ += ["HitQuery", "Hits", "intersect", "load_scene", "read_mesh", "read_mtl", "read_obj", "Renderer", "trimesh",
+            "variants"]

@@ -9,7 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gridrt import Scene, SceneError
-from gridrt.sceneio import ObjMesh, load_scene, read_mtl, read_obj
+from gridrt.mesh import Mesh
+from gridrt.sceneio import load_scene, read_mtl, read_obj
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -90,7 +91,7 @@ def outcome(fn, kind):
     """Run a reader; it must return a kind or raise SceneError (naming a file). Returns either."""
     with warnings.catch_warnings():
         # an overflow warning in the readers would mean a value slipped through unchecked
-        warnings.filterwarnings("error", module=r"gridrt\.sceneio")
+        warnings.filterwarnings("error", module=r"gridrt\.(sceneio|obj|mtl|ply|mesh|meshio|textfile)")
         try:
             result = fn()
         except SceneError as e:
@@ -121,7 +122,7 @@ def test_valid_files_load(folder):
 def test_random_bytes_obj(folder, data):
     path = folder / "rand.obj"
     path.write_bytes(data)
-    outcome(lambda: read_obj(path), ObjMesh)
+    outcome(lambda: read_obj(path), Mesh)
 
 
 @FUZZ
@@ -159,7 +160,7 @@ edits = dict(cut=st.integers(0, 10_000), pos=st.integers(0, 10_000), byte=st.non
 def test_truncated_obj(folder, cut, pos, byte):
     path = folder / "cut.obj"
     path.write_bytes(mutate(VALID_OBJ, cut, pos, byte))
-    outcome(lambda: read_obj(path), ObjMesh)
+    outcome(lambda: read_obj(path), Mesh)
 
 
 @FUZZ
@@ -199,8 +200,8 @@ def test_structured_obj(folder, lines, crlf):
     path = folder / "gen.obj"
     nl = "\r\n" if crlf else "\n"
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + nl.join(lines) + nl)
-    result = outcome(lambda: read_obj(path), ObjMesh)
-    if isinstance(result, ObjMesh):
+    result = outcome(lambda: read_obj(path), Mesh)
+    if isinstance(result, Mesh):
         assert result.faces.dtype == np.int32 and result.faces.shape[1] == 3
         assert len(result.faces) == 0 or 0 <= result.faces.min() <= result.faces.max() < len(result.vertices)
         assert np.all(np.isfinite(result.vertices))
@@ -262,7 +263,7 @@ def test_structured_toml(folder, edits):
 def test_extreme_obj(tmp_path, text):
     path = tmp_path / "x.obj"
     path.write_text(text)
-    outcome(lambda: read_obj(path), ObjMesh)
+    outcome(lambda: read_obj(path), Mesh)
     scene = tmp_path / "x.toml"
     scene.write_text('[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[object]]\nfile = "x.obj"\n')
     outcome(lambda: load_scene(scene), Scene)

@@ -132,7 +132,7 @@ def test_obj_usemtl_and_mtllib(tmp_path):
     assert [os.path.basename(p) for p in m.mtllibs] == ["a.mtl", "b.mtl", "with space.mtl"]
     assert all(os.path.isabs(p) or os.path.exists(p) for p in m.mtllibs)
     assert m.face_material.tolist() == [None, "red", "blue"]
-    assert m.usemtl_lines == {"red": 7, "blue": 9}
+    assert m.material_lines == {"red": 7, "blue": 9}
 
 
 def test_obj_gzip(tmp_path):
