@@ -35,7 +35,8 @@ from gridrt.grid import build_grid  # noqa: E402
 from gridrt.intersectors import NAMES as INTERSECTORS  # noqa: E402
 from gridrt.sceneio import load_scene  # noqa: E402
 from harness import embree_ref  # noqa: E402
-from harness.hits import find_scene, hit_agreement  # noqa: E402
+from harness.hits import hit_agreement  # noqa: E402
+from harness.scenes import find_scene  # noqa: E402
 
 
 

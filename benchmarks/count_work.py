@@ -12,12 +12,14 @@ import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
 
 
 def main(argv=None) -> int:
     import gridrt
     from gridrt.intersectors import NAMES as INTERSECTORS
     from gridrt.sceneio import load_scene
+    from harness.scenes import find_scene
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", default="Bunny")
@@ -28,7 +30,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lanes", type=int, default=8)
     ap.add_argument("--backend", choices=("llvm", "cuda"))
     a = ap.parse_args(argv)
-    scene = load_scene(os.path.join(ROOT, "scenes", f"{a.scene}.toml"), width=a.width, height=a.height)
+    scene = load_scene(find_scene(a.scene), width=a.width, height=a.height)
     o, d = scene.camera.primary_rays()
     print(f"{scene.name}: {scene.num_triangles:,} triangles, {len(o):,} primary rays")
     print(f"{'grid':<14} {'skip':<5} {'rays in grid':>12} {'tris/ray':>9} {'cells/ray':>10} {'iterations':>10} "

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
-import glob
 import os
 import sys
 
@@ -34,7 +33,7 @@ def main(argv=None) -> int:
     from gridrt.sceneio import load_scene
     from harness import gate
     from harness import mitsuba_ref as mr
-    from harness.validate import size_at_width
+    from harness.scenes import find_scene, scene_paths, size_at_width
 
     mi = mr.VARIANTS[args.backend]
     variants = [v for v in gridrt.variants.NAMES if gridrt.variants.get(v).backend in (None, args.backend)]
@@ -42,7 +41,7 @@ def main(argv=None) -> int:
 
     def scene(name):
         if name not in scenes:
-            path = os.path.join(ROOT, "scenes", f"{name}.toml")
+            path = find_scene(name)
             w, h = size_at_width(path, args.width)
             s = load_scene(path, width=w, height=h)
             scenes[name] = (s, mr.render_whitted(s, mi), mr.render_aov(s, mi))
@@ -65,7 +64,7 @@ def main(argv=None) -> int:
         print(f"{kind:<8} {what:<36} FLIP {f['mean_flip']:.5f}  SSIM {f['ssim']:.6f}  PSNR {f['psnr_srgb']:6.2f}  "
               f"off {100 * f['off_pixels']:6.3f}%  {'PASS' if res.passed else 'FAIL'}", flush=True)
 
-    for path in sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml"))):
+    for path in scene_paths():
         name = os.path.splitext(os.path.basename(path))[0]
         s, ref, aov = scene(name)
         for v in variants:

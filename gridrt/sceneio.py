@@ -26,7 +26,10 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
 # read_obj, read_mtl and smooth_normals are re-exported: the readers a scene file uses, in one place
-__all__ = ["load_scene", "read_mesh", "read_mtl", "read_obj", "smooth_normals"]
+__all__ = ["SCENE_SUFFIX", "SceneSettings", "find_scene", "load_scene", "read_mesh", "read_mtl", "read_obj",
+           "read_settings", "scene_files", "smooth_normals"]
+
+SCENE_SUFFIX = ".toml"
 
 
 _TOML_KEYS = {
@@ -486,3 +489,61 @@ def load_scene(path: str | os.PathLike, **overrides) -> Scene:
         line = _line_of_message(doc, e.reason, [("render", k) for k in _OVERRIDES + ("background", "ambient")])
         raise SceneError(e.reason, path, line) from None
 
+
+# --------------------------------------------------------------------------------------------
+# scene files by name, and their settings without their meshes
+
+def scene_files(folder: str | os.PathLike) -> list[str]:
+    """The scene files of a folder (``*.toml``), sorted by name."""
+    folder = os.fspath(folder)
+    return sorted(os.path.join(folder, e) for e in os.listdir(folder) if e.endswith(SCENE_SUFFIX))
+
+
+def find_scene(name_or_path: str | os.PathLike, folder: str | os.PathLike) -> str:
+    """A scene file: the path itself if it is a file, else the scene of ``folder`` with that name
+    (``Bunny``, ``bunny`` and ``Bunny.toml`` all name ``folder/Bunny.toml``).
+
+    Raises FileNotFoundError naming the folder's scenes when there is none."""
+    name_or_path, folder = os.fspath(name_or_path), os.fspath(folder)
+    if os.path.isfile(name_or_path):
+        return name_or_path
+    stem = os.path.basename(name_or_path)
+    if stem.lower().endswith(SCENE_SUFFIX):
+        stem = stem[:-len(SCENE_SUFFIX)]
+    known = scene_files(folder) if os.path.isdir(folder) else []
+    for path in known:
+        if os.path.basename(path).lower() == stem.lower() + SCENE_SUFFIX:
+            return path
+    have = ", ".join(os.path.basename(p)[:-len(SCENE_SUFFIX)] for p in known)
+    raise FileNotFoundError(f"no scene {name_or_path!r}: not a file, and no {stem}{SCENE_SUFFIX} in {folder}"
+                            + (f" (have: {have})" if have else ""))
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneSettings:
+    """A scene file's name and [render] settings, defaults filled in as ``load_scene`` fills them."""
+    path: str
+    name: str
+    width: int
+    height: int
+    max_depth: int
+    grid: str | int | list | dict
+    spp: int
+    ray_tree: str
+
+
+def read_settings(path: str | os.PathLike) -> SceneSettings:
+    """The name and render settings of a scene file, checked as ``load_scene`` checks them, without
+    reading its meshes."""
+    path = os.fspath(path)
+    doc = _Toml(path)
+    render = doc.table(doc.data.get("render", {}), "render")
+    values = {}
+    for key in _OVERRIDES:
+        try:
+            values[key] = _setting(key, render.get(key, _DEFAULTS[key]))
+        except ValueError as e:
+            raise doc.error(str(e), "render", key) from None
+    if isinstance(values["grid"], tuple):
+        values["grid"] = list(values["grid"])  # as the file writes it
+    return SceneSettings(path=path, name=doc.string(doc.data.get("name", file_stem(path)), "name"), **values)

@@ -21,7 +21,7 @@ import sys
 
 import numpy as np
 
-from .validate import _scene_paths, size_at_width
+from .scenes import scene_paths, size_at_width
 
 DEFAULT_VARIANTS = ("gpu", "gpu-ii", "watertight")
 
@@ -47,7 +47,7 @@ def render_all(paths, variants, backend: str, width: int, log=print) -> dict[str
 def save(args) -> int:
     import gridrt
     backend = gridrt.backend.resolve(args.backend)
-    paths = _scene_paths(args.scene)
+    paths = scene_paths(args.scene)
     images = render_all(paths, args.variant or DEFAULT_VARIANTS, backend, args.width)
     os.makedirs(args.out, exist_ok=True)
     meta = {"backend": backend, "device": gridrt.backend.device_name(backend), "width": args.width}
@@ -68,7 +68,7 @@ def compare(args) -> int:
         raise SystemExit(f"backends compare: the images in {args.dir} are from {backend} already")
     scenes = sorted({k.split("/")[0] for k in theirs})
     variants = sorted({k.split("/")[1] for k in theirs})
-    paths = _scene_paths(scenes)
+    paths = scene_paths(scenes)
     ours = render_all(paths, variants, backend, meta["width"])
     here = gridrt.backend.device_name(backend)
     lines = [f"# {meta['backend']} against {backend}: the same variant's images", "",

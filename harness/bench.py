@@ -24,15 +24,13 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import os
 import sys
 import time
 
+from . import paper
 from .measure import Protocol, time_interleaved
+from .scenes import find_scene
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PAPER_SCENES = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V", "Dist_I", "Dist_II", "Dist_III",
-                "Alexandra", "Bunny", "Dragon", "Buddha")
 
 
 def _timed(fn):
@@ -195,7 +193,7 @@ def _size(text: str) -> tuple[int, int]:
 def scaled_scene(name: str, scale: float = 1.0, grid: str = "auto"):
     """scenes/<name>.toml at its resolution times ``scale``; grid 'auto', 'scene' (the file's) or N."""
     from gridrt.sceneio import load_scene
-    path = os.path.join(ROOT, "scenes", f"{name}.toml")
+    path = find_scene(name)
     base = load_scene(path)
     w = max(1, round(base.camera.width * scale))
     h = max(1, round(base.camera.height * scale))
@@ -231,7 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=flags.output_file, help="also write the rows as JSON")
     a = ap.parse_args(argv)
     backend = gridrt.backend.resolve(a.backend)
-    names = a.scene or list(PAPER_SCENES)
+    names = a.scene or paper.scene_names()
     print(f"gridrt {a.variant} against Mitsuba 3 ({backend}_ad_rgb) on {gridrt.backend.device_name(backend)}; "
           f"median of {a.frames} after {a.warmup} warm-up, contenders in turn. Mitsuba frozen: its render "
           "recorded once and replayed (same image bit for bit); traced: anew every frame; cast: its "

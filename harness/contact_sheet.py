@@ -4,15 +4,10 @@ Writes results/scenes.png. Scenes render at their own aspect ratio, scaled to --
 """
 from __future__ import annotations
 
-import glob
-import os
 import sys
 import time
 
-
-
-def scene_paths(root="scenes") -> list[str]:
-    return sorted(glob.glob(os.path.join(root, "*.toml")))
+from .scenes import scene_paths, size_at_width
 
 
 def render_all(paths, width=320, variant="gpu-ii", backend=None, log=print):
@@ -21,9 +16,8 @@ def render_all(paths, width=320, variant="gpu-ii", backend=None, log=print):
 
     out = []
     for i, path in enumerate(paths):
-        base = load_scene(path)
-        h = max(1, round(width * base.camera.height / base.camera.width))
-        scene = load_scene(path, width=width, height=h)
+        w, h = size_at_width(path, width)
+        scene = load_scene(path, width=w, height=h)
         t0 = time.perf_counter()
         r = Renderer(scene, variant, backend=backend)
         img = r.render()

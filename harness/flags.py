@@ -36,7 +36,7 @@ nonnegative_float = number_above(0, inclusive=True)
 
 def scene(text: str) -> str:
     """argparse type: a scene name in scenes/ (any case) or a path to a scene file; returned as given."""
-    from .hits import find_scene
+    from .scenes import find_scene
     try:
         find_scene(text)
     except FileNotFoundError as e:
@@ -46,9 +46,10 @@ def scene(text: str) -> str:
 
 def scene_in_scenes(text: str) -> str:
     """argparse type: the name of a file scenes/NAME.toml (exact case); returned as given."""
-    from .hits import SCENES
-    if not os.path.isfile(os.path.join(SCENES, text + ".toml")):
-        known = sorted(e[:-5] for e in os.listdir(SCENES) if e.endswith(".toml"))
+    from gridrt.sceneio import SCENE_SUFFIX, scene_files
+    from .scenes import SCENES
+    if not os.path.isfile(os.path.join(SCENES, text + SCENE_SUFFIX)):
+        known = [os.path.basename(p)[:-len(SCENE_SUFFIX)] for p in scene_files(SCENES)]
         raise argparse.ArgumentTypeError(f"no scene {text!r} in {SCENES} (have: {', '.join(known)})")
     return text
 

@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
+from .scenes import find_scene, load
+
 from gridrt.intersectors import NAMES as INTERSECTORS
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCENES = os.path.join(REPO, "scenes")
 DEFAULT_SCENE = "bunny"
 
 
@@ -69,26 +69,6 @@ def hit_agreement(a, b, exclude=None) -> dict:
         "dt_median": float(np.median(dt)) if dt.size else 0.0,
         "dt_max": float(dt.max()) if dt.size else 0.0,
     }
-
-
-def find_scene(name_or_path: str) -> str:
-    """A scene file: the path itself if it exists, else scenes/NAME.toml (case-insensitive)."""
-    if os.path.isfile(name_or_path):
-        return name_or_path
-    stem = os.path.splitext(os.path.basename(name_or_path))[0].lower()
-    if os.path.isdir(SCENES):
-        for entry in sorted(os.listdir(SCENES)):
-            if entry.lower() == stem + ".toml":
-                return os.path.join(SCENES, entry)
-    known = sorted(e[:-5] for e in os.listdir(SCENES) if e.endswith(".toml")) if os.path.isdir(SCENES) else []
-    raise FileNotFoundError(f"no scene {name_or_path!r}: not a file, and no {stem}.toml in {SCENES}"
-                            + (f" (have: {', '.join(known)})" if known else ""))
-
-
-def load(name_or_path: str, **overrides):
-    """Load a scene by name (scenes/NAME.toml) or path with ``gridrt.sceneio.load_scene``."""
-    from gridrt.sceneio import load_scene
-    return load_scene(find_scene(name_or_path), **overrides)
 
 
 def _grid_arg(text: str):

@@ -40,13 +40,13 @@ import statistics
 import subprocess
 import sys
 import time
-import tomllib
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from harness.files import replacing
+from harness.scenes import scene_settings
 
 import gridrt  # noqa: F401  (sets DRJIT_LIBLLVM_PATH before drjit or mitsuba load)
 
@@ -271,20 +271,6 @@ def config_key(config: dict) -> str:
             parts.append(str(v))
     parts += [f"{k}-{c[k]}" for k in sorted(c)]
     return re.sub(r"[^A-Za-z0-9._-]+", "_", "__".join(parts))
-
-
-@functools.lru_cache(maxsize=None)
-def scene_settings(name: str) -> dict:
-    """A scene file's [render] settings (width, height, spp, max_depth, grid) and its path, without
-    loading its meshes."""
-    from .hits import find_scene
-    path = find_scene(name)
-    with open(path, "rb") as f:
-        doc = tomllib.load(f)
-    r = doc.get("render", {})
-    return {"path": path, "name": doc.get("name", os.path.splitext(os.path.basename(path))[0]),
-            "width": int(r.get("width", 640)), "height": int(r.get("height", 480)), "spp": int(r.get("spp", 1)),
-            "max_depth": int(r.get("max_depth", 5)), "grid": r.get("grid", "auto")}
 
 
 def scaled_size(name: str, scale: int) -> tuple[int, int]:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import gc
-import glob
 import json
 import math
 import os
@@ -23,29 +22,7 @@ import sys
 import time
 
 from . import cluster
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _scene_paths(names: list[str] | None) -> list[str]:
-    if not names:
-        return sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml")))
-    from .hits import find_scene
-    return [find_scene(name) for name in names]
-
-
-def size_at_width(path: str, width: int | None) -> tuple[int | None, int | None]:
-    """(width, height) keeping the file's aspect ratio; (None, None) keeps the file's size."""
-    if width is None:
-        return None, None
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib
-    with open(path, "rb") as fh:
-        render = tomllib.load(fh).get("render", {})
-    w0, h0 = int(render.get("width", 640)), int(render.get("height", 480))
-    return width, max(1, round(width * h0 / w0))
+from .scenes import REPO, scene_paths, size_at_width
 
 
 def _fmt(x, digits: int) -> str:
@@ -152,7 +129,7 @@ def main(argv=None) -> int:
     from . import mitsuba_ref as mr
     from .measure import platform_info
 
-    paths = _scene_paths(args.scene)
+    paths = scene_paths(args.scene)
     width = None if args.width == 0 else args.width
     try:
         import OpenImageIO  # noqa: F401
@@ -178,7 +155,7 @@ def main(argv=None) -> int:
         # By default the variants of this backend: cpu-ii is RT(CPU-ii), the LLVM backend's only.
         variants = args.variant or [v for v in gridrt.variants.NAMES
                                     if gridrt.variants.get(v).backend in (None, backend)]
-        out_root = args.out or os.path.join(ROOT, "results", "validation", backend)
+        out_root = args.out or os.path.join(REPO, "results", "validation", backend)
         cases = [(path, v, backend, width) for path in paths for v in variants]
         print(f"gridrt vs Mitsuba {mr.VARIANTS[backend]} on {backend}: {len(paths)} scenes x {len(variants)} "
               "variants", flush=True)

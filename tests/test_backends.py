@@ -5,6 +5,7 @@ import json
 import numpy as np
 
 from harness import backends
+from harness.scenes import scene_paths
 
 
 def _fake_cuda_run(tmp_path, images):
@@ -14,7 +15,7 @@ def _fake_cuda_run(tmp_path, images):
 
 
 def test_compare_passes_identical_images_and_catches_a_wrong_one(tmp_path, capsys):
-    paths = backends._scene_paths(["Pri_I"])
+    paths = scene_paths(["Pri_I"])
     images = backends.render_all(paths, ["gpu-ii"], "llvm", 48, log=lambda *_: None)
     assert list(images) == ["Pri_I/gpu-ii"] and images["Pri_I/gpu-ii"].shape == (36, 48, 3)
     _fake_cuda_run(tmp_path, images)

@@ -23,7 +23,7 @@ import gridrt
 from gridrt import Renderer
 from gridrt.sceneio import load_scene
 from harness import gate
-from harness.validate import size_at_width
+from harness.scenes import size_at_width
 from harness import mitsuba_ref as mr  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -11,7 +11,8 @@ import pytest
 
 import gridrt
 from gridrt.intersectors import NAMES as INTERSECTORS
-from harness.hits import find_scene, hit_agreement
+from harness.hits import hit_agreement
+from harness.scenes import find_scene
 from harness.rays import primary_rays, random_rays
 
 pytestmark = pytest.mark.slow

@@ -766,3 +766,20 @@ def test_api_negative_scene_colours_refused(field):
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
     with pytest.raises(SceneError, match=f"{field} must be >= 0"):
         Scene(v, np.array([[0, 1, 2]]), [Material()], 0, Camera([0, 0, 3], [0, 0, 0]), **{field: -0.5})
+
+
+def test_scene_lookup_and_settings_agree_with_load_scene():
+    """find_scene takes a name in any case, with or without .toml; read_settings gives what
+    load_scene would use, for every scene of the repository, without reading meshes."""
+    from gridrt.sceneio import find_scene, read_settings, scene_files
+    folder = os.path.join(os.path.dirname(DRAGON), os.pardir)
+    assert find_scene("bunny", folder) == find_scene("Bunny.toml", folder) == os.path.join(folder, "Bunny.toml")
+    with pytest.raises(FileNotFoundError, match=r"no scene 'Bunnie'.*\(have: .*Bunny"):
+        find_scene("Bunnie", folder)
+    paths = scene_files(folder)
+    assert paths and all(p.endswith(".toml") for p in paths)
+    for path in paths:
+        s, scene = read_settings(path), load_scene(path)
+        assert (s.name, s.width, s.height, s.max_depth, s.spp, s.ray_tree) == (
+            scene.name, scene.camera.width, scene.camera.height, scene.max_depth, scene.spp, scene.ray_tree)
+        assert s.grid == scene.grid
