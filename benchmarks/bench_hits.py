@@ -23,7 +23,6 @@ import argparse
 import dataclasses
 import json
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -37,16 +36,8 @@ from gridrt.sceneio import load_scene  # noqa: E402
 from harness import embree_ref  # noqa: E402
 from harness.hits import hit_agreement  # noqa: E402
 from harness.scenes import find_scene  # noqa: E402
+from harness.timing import Protocol, time_calls  # noqa: E402
 
-
-
-def _median_seconds(fn, repeat=3) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def bench_scene(name: str, width: int, height: int, intersectors, backend: str, repeats: int, log=print,
@@ -93,7 +84,7 @@ def bench_scene(name: str, width: int, height: int, intersectors, backend: str, 
 
     for grid_spec in grids:
         grid = scene.grid if grid_spec == "scene" else grid_spec
-        build = _median_seconds(lambda: build_grid(scene.vertices, scene.faces, grid))
+        build = time_calls(lambda: build_grid(scene.vertices, scene.faces, grid), Protocol(1, 3))[0]["wall_s"]["median"]
         for name_i in intersectors:
             for skip in skips:
                 t0 = time.perf_counter()

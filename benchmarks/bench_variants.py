@@ -24,7 +24,7 @@ def bench(scene, variant, backend=None, frames=20, warmup=3, general=False):
     """(renderer, image, median frame s, median kernel s) of the specialised kernel, and with
     general=True the same for the all-effects one too, the two timed frame by frame in turn."""
     from gridrt import Renderer
-    from harness.measure import Protocol, time_interleaved
+    from harness.timing import Protocol, time_interleaved
     rs = {"special": Renderer(scene, variant, backend=backend)}
     if general:
         rs["general"] = Renderer(scene, variant, backend=backend, general=True)

@@ -28,26 +28,9 @@ import sys
 import time
 
 from . import paper
-from .measure import Protocol, time_interleaved
 from .scenes import find_scene
+from .timing import Protocol, kernel_timed, time_interleaved
 
-
-
-def _timed(fn):
-    """fn as a ``time_interleaved`` contender: {'wall': seconds of one call (fn must finish its
-    work before returning), 'kernel': the seconds of the kernels it launched, None if none}."""
-    import drjit as dr
-
-    def timed():
-        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
-            dr.kernel_history()  # drop older entries
-            t0 = time.perf_counter()
-            fn()
-            wall = time.perf_counter() - t0
-            hist = dr.kernel_history()
-        kernel = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
-        return {"wall": wall, "kernel": kernel if hist else None}
-    return timed
 
 
 def _median(timing: dict, key: str):
@@ -99,12 +82,12 @@ def frames(scene, backend: str, variant: str, frames: int, warmup: int) -> dict:
 
     ref = mr.Reference(scene, variant=mr.VARIANTS[backend])
     mi_img = ref.render()
-    contenders = {"traced": _timed(ref.render)}
+    contenders = {"traced": kernel_timed(ref.render)}
     try:  # Mitsuba frozen wherever it freezes
         ref.render(frozen=True)  # records, and checks the replay against mi_img bit for bit
         cast = mitsuba_cast(ref)
         cast_img = cast()
-        contenders.update(frozen=_timed(lambda: ref.render(frozen=True)), cast=_timed(cast))
+        contenders.update(frozen=kernel_timed(lambda: ref.render(frozen=True)), cast=kernel_timed(cast))
         frozen_error = None
     except RuntimeError as e:
         frozen_error = f"{type(e).__name__}: {e}"
@@ -166,7 +149,7 @@ def hit_rates(scene, backend: str, frames: int, warmup: int, sizes=((640, 480),)
         def mt():
             dr.eval(cast(mref.scene, ray))
             dr.sync_thread()
-        timed = time_interleaved({"gridrt": _timed(gr), "mitsuba": _timed(mt)}, Protocol(warmup, frames))
+        timed = time_interleaved({"gridrt": kernel_timed(gr), "mitsuba": kernel_timed(mt)}, Protocol(warmup, frames))
         rays = len(o)
         rate = lambda seconds: rays / seconds / 1e6 if seconds else None  # noqa: E731
         out[f"hits_{w}x{h}"] = {"rays": rays, **{f"{k}{kind}_mrays": rate(_median(timed[k], key))

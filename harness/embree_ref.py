@@ -15,13 +15,12 @@ rounded to float32, so boundaries at tmin are only as exact as that.
 Rays with a NaN or Inf component, or a zero direction, are not handed to either library (what
 they do with them is unspecified) and come back as misses.
 
-``time_mrays`` is the timing protocol used by ``python -m harness hits`` and the benchmarks:
-warm-up calls, then the median of timed repeats, scene build excluded.
+``time_mrays`` gives ``harness.timing.time_calls`` figures in rays per second for
+``python -m harness hits`` and the benchmarks: warm-up calls, then the median of timed repeats,
+scene build excluded.
 """
 from __future__ import annotations
 
-import statistics
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -222,16 +221,11 @@ class Timing:
 
 def time_mrays(fn, rays: int, warmup: int = 1, repeats: int = 5) -> Timing:
     """Time ``fn()`` (which must finish its work before returning: evaluate and synchronise Dr.Jit
-    arrays inside it) ``warmup`` times untimed, then ``repeats`` times; ``rays`` is the number of
-    rays one call traces."""
-    for _ in range(max(0, int(warmup))):
-        fn()
-    times = []
-    for _ in range(max(1, int(repeats))):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return Timing(statistics.median(times), min(times), max(times), len(times), int(rays))
+    arrays inside it) ``warmup`` times untimed (at least once), then ``repeats`` times; ``rays`` is
+    the number of rays one call traces."""
+    from .timing import Protocol, time_calls
+    wall = time_calls(fn, Protocol(int(warmup), int(repeats)))[0]["wall_s"]
+    return Timing(wall["median"], wall["min"], wall["max"], max(1, int(repeats)), int(rays))
 
 
 def embree_timer(ref: EmbreeReference, origins, directions, tmin=0.0, tmax=np.inf):

@@ -26,7 +26,6 @@ in turn (``measure_compare``), so that load from other processes hits them alike
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import datetime
 import functools
 import gc
@@ -36,7 +35,6 @@ import os
 import platform as _platform
 import re
 import shutil
-import statistics
 import subprocess
 import sys
 import time
@@ -47,72 +45,12 @@ import numpy as np
 
 from harness.files import replacing
 from harness.scenes import scene_settings
+from harness.timing import Protocol, time_frames, time_interleaved  # noqa: F401  (time_interleaved: its old home)
 
 import gridrt  # noqa: F401  (sets DRJIT_LIBLLVM_PATH before drjit or mitsuba load)
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUNS = os.path.join(REPO, "results", "runs")
-
-
-# ---------------------------------------------------------------------------------------------
-# protocol
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Protocol:
-    """Untimed warm-up frames (at least one: it compiles), then timed frames."""
-    warmup: int = 2
-    frames: int = 5
-
-    def __post_init__(self):
-        # A record must say what was done: a frame count of 0 would still time one.
-        if self.warmup < 1 or self.frames < 1:
-            raise ValueError(f"a protocol needs at least 1 warm-up and 1 timed frame, got warmup={self.warmup}, "
-                             f"frames={self.frames}")
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-def summary(values) -> dict:
-    """{'median', 'min', 'max'} of a non-empty sequence of seconds."""
-    values = [float(v) for v in values]
-    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
-
-
-def time_interleaved(renders: dict[str, Callable[[], dict]], protocol: Protocol) -> dict[str, dict]:
-    """The protocol over several renderers at once, frame by frame in turn.
-
-    renders: name -> ``render() -> {'wall': s, 'kernel': s or None}``. Taking turns frame by frame
-    means a burst of load from other processes slows every contender alike, so their ratios hold
-    better than those of measurements made one after the other.
-    Returns name -> {'wall_s': summary, 'kernel_s': summary or None, 'fps', 'first_frame_s',
-    'frames', 'warmup'}; the first warm-up frame's wall time (it holds the compilation) is kept
-    apart as first_frame_s.
-    """
-    first, walls, kernels = {}, {n: [] for n in renders}, {n: [] for n in renders}
-    for i in range(max(1, protocol.warmup)):
-        for name, render in renders.items():
-            t = render()
-            if i == 0:
-                first[name] = t["wall"]
-    for _ in range(max(1, protocol.frames)):
-        for name, render in renders.items():
-            t = render()
-            walls[name].append(t["wall"])
-            if t.get("kernel") is not None:
-                kernels[name].append(t["kernel"])
-    out = {}
-    for name in renders:
-        wall = summary(walls[name])
-        out[name] = {"wall_s": wall, "kernel_s": summary(kernels[name]) if kernels[name] else None,
-                     "fps": 1.0 / wall["median"] if wall["median"] > 0 else float("inf"),
-                     "first_frame_s": first[name], "frames": len(walls[name]), "warmup": max(1, protocol.warmup)}
-    return out
-
-
-def time_frames(render: Callable[[], dict], protocol: Protocol) -> dict:
-    """The protocol over one renderer (see ``time_interleaved``)."""
-    return time_interleaved({"frame": render}, protocol)["frame"]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -43,6 +43,7 @@ from gridrt.intersectors import NAMES as INTERSECTORS
 
 from .bruteforce import intersect_bruteforce
 from .rays import axis_rays, nonfinite_rays, random_rays, random_soup
+from .timing import Protocol, time_calls
 
 REPORT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stability.md")
 """Where the report goes by default, wherever the command runs from (README: results/stability.md)."""
@@ -161,31 +162,17 @@ class Tracer:
             raise
 
     def run(self, table: Table, row: str, q, o, d, **kw):
-        t0 = time.perf_counter()
-        h = q.run(o, d, **kw)
-        dt = time.perf_counter() - t0
-        if self.repeats:
-            times = []
-            for _ in range(self.repeats):
-                t0 = time.perf_counter()
-                q.run(o, d, **kw)
-                times.append(time.perf_counter() - t0)
-            dt = float(np.median(times))
-        table.time(row, len(o), dt)
-        return h
+        return self.timed(table, row, len(o), lambda: q.run(o, d, **kw))
 
     def timed(self, table: Table, row: str, rays: int, fn):
         """Run ``fn()`` (repeats + 1 times when timing) and book ``rays`` rays to ``row``."""
-        t0 = time.perf_counter()
-        out = fn()
-        dt = time.perf_counter() - t0
-        if self.repeats:
-            times = []
-            for _ in range(self.repeats):
-                t0 = time.perf_counter()
-                fn()
-                times.append(time.perf_counter() - t0)
-            dt = float(np.median(times))
+        if self.repeats:  # the first call warms up; the median of the repeats is booked
+            timing, out = time_calls(fn, Protocol(1, self.repeats))
+            dt = timing["wall_s"]["median"]
+        else:  # the first call alone, compilation included
+            t0 = time.perf_counter()
+            out = fn()
+            dt = time.perf_counter() - t0
         table.time(row, rays, dt)
         return out
 
