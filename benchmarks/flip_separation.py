@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     from harness import mitsuba_ref as mr
     from harness.scenes import find_scene, scene_paths, size_at_width
 
-    mi = mr.VARIANTS[args.backend]
+    mi = mr.MITSUBA_VARIANTS[args.backend]
     variants = [v for v in gridrt.variants.NAMES if gridrt.variants.get(v).backend in (None, args.backend)]
     scenes = {}
 

@@ -58,12 +58,12 @@ from harness.files import replacing
 
 from . import cluster
 from .measure import (MITSUBA, MITSUBA_CONTENDERS, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, build_figures,
-                      frames_config, grid_label, gridrt_renderer, image_digest, load_scene, mitsuba_image,
+                      configured_scene, frames_config, grid_label, gridrt_renderer, image_digest, mitsuba_image,
                       mitsuba_renderer, platform_info, platform_name, platform_slug, report_failures, run_jobs,
                       scaled_size, scene_settings, time_interleaved)
 
 DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
-VARIANTS = ("gpu", "gpu-ml", "gpu-ii", "watertight", "fp16", "fp64")
+ABLATION_VARIANTS = ("gpu", "gpu-ml", "gpu-ii", "watertight", "fp16", "fp64")
 """The ablated variants on any backend; on LLVM cpu-ii joins them (gathers with Möller-Trumbore:
 it separates the storage from the intersector; on CUDA it would change the backend too)."""
 BASE_VARIANT = "gpu-ii"
@@ -184,13 +184,13 @@ def reference_image(ref: dict) -> np.ndarray:
     """The reference configuration's image (one frame, untimed), cached per process."""
     def make():
         from gridrt import Renderer
-        scene, _ = load_scene(ref)
+        scene, _ = configured_scene(ref)
         return Renderer(scene, ref["variant"], backend=ref["backend"], grid=ref["grid"], spp=ref["spp"]).render()
     return _cached(("image", tuple(sorted((k, str(v)) for k, v in ref.items()))), make)
 
 
 def _primary(config: dict):
-    scene, _ = load_scene({**config, "spp": 1})
+    scene, _ = configured_scene({**config, "spp": 1})
     from .rays import primary_rays
     o, d = primary_rays(scene.camera)
     return scene, o, d
@@ -310,7 +310,7 @@ def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.nd
     """
     base = baseline_of(config)
     same = all(grid_label(config[k]) == grid_label(base[k]) for k in ("variant", "grid", "spp", "max_depth"))
-    _, load_s = load_scene(config)
+    _, load_s = configured_scene(config)
     r, frame, last = gridrt_renderer(config)
     renders = {"config": frame}
     keep = [r]
@@ -383,7 +383,7 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
     """Measure an ablation sweep of one scene; one row (dict) per configuration.
 
     scene: a name of scenes/ (or a path to its .toml). grids, variants, max_depths, spps: the
-    values of each knob (None: ``default_grids``, ``VARIANTS``, ``DEPTHS``, ``SPPS``). Images at
+    values of each knob (None: ``default_grids``, ``ABLATION_VARIANTS``, ``DEPTHS``, ``SPPS``). Images at
     1/scale of the scene's size unless width and height are given. Each row holds the
     configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, base_grid,
     ref_spp, ref_depth, axis), the figures of ``measure_ablation`` (fps, x_base, ssim_ref, ...),
@@ -405,7 +405,7 @@ def sweep_configs(scene: str, grids=None, variants=None, max_depths=None, spps=N
     backend = gbackend.resolve(backend)
     if width is None or height is None:
         width, height = scaled_size(scene, scale)
-    variants = variants or (VARIANTS + ("cpu-ii",) if backend == "llvm" else VARIANTS)
+    variants = variants or (ABLATION_VARIANTS + ("cpu-ii",) if backend == "llvm" else ABLATION_VARIANTS)
     return configurations(scene, list(grids or default_grids(scene)), list(variants),
                           list(max_depths if max_depths is not None else DEPTHS),
                           list(spps or SPPS), backend, width, height, mode)[0]
@@ -452,7 +452,7 @@ def short_label(r: dict) -> str:
 def write_outputs(scene: str, rows: list[dict], folder: str, plat: str, tag: str) -> list[str]:
     """The sweep's table (md, csv) and its fps-SSIM plot; returns the paths."""
     from .plots import speed_accuracy
-    from .tables import Table, write_table
+    from .tablefile import Table, write_table
     r0 = rows[0]
     table = Table(f"{scene}.{tag}", f"Ablation of {scene} — {plat} ({r0['backend']})", COLUMNS,
                   [[r.get(c) if c != "grid" else grid_label(r["grid"]) for c in COLUMNS] for r in rows],
@@ -522,7 +522,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--grid", nargs="+", type=_grid_arg, help="grid sizes n or 'auto' (default: per scene, "
                     "cbrt(N) times 1/2, 1, 2, 3, the scene file's grid, and auto)")
     ap.add_argument("--variant", nargs="+", choices=variants.NAMES,
-                    help=f"default: {' '.join(VARIANTS)} (and cpu-ii on LLVM)")
+                    help=f"default: {' '.join(ABLATION_VARIANTS)} (and cpu-ii on LLVM)")
     ap.add_argument("--max-depth", nargs="+", type=flags.count, help=f"default: {' '.join(map(str, DEPTHS))}")
     ap.add_argument("--spp", nargs="+", type=flags.positive_int, help=f"samples per pixel axis (default: {' '.join(map(str, SPPS))})")
     ap.add_argument("--mode", choices=("axes", "grid"), default="axes",

@@ -80,7 +80,7 @@ def frames(scene, backend: str, variant: str, frames: int, warmup: int) -> dict:
     from harness import metrics
     from harness import mitsuba_ref as mr
 
-    ref = mr.Reference(scene, variant=mr.VARIANTS[backend])
+    ref = mr.Reference(scene, variant=mr.MITSUBA_VARIANTS[backend])
     mi_img = ref.render()
     contenders = {"traced": kernel_timed(ref.render)}
     try:  # Mitsuba frozen wherever it freezes

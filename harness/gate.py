@@ -85,7 +85,7 @@ class GateResult:
                 "thresholds": dataclasses.asdict(self.thresholds)}
 
 
-def hit_agreement(gridrt_tri: np.ndarray, aov_tri: np.ndarray) -> float:
+def pixel_hit_agreement(gridrt_tri: np.ndarray, aov_tri: np.ndarray) -> float:
     """Fraction of pixels where both name the same triangle (misses, -1, agree with misses)."""
     a, b = np.asarray(gridrt_tri), np.asarray(aov_tri)
     if a.shape != b.shape:
@@ -120,7 +120,7 @@ def check(gridrt_img, mitsuba_img, gridrt_hits=None, aov=None, variant: str | No
         reasons.append(f"{100 * figures['off_pixels']:.3f}% of pixels off by > 1/255 (sRGB) > {100 * th.off_pixels:.1f}%")
     if gridrt_hits is not None and aov is not None:
         t, tri = gridrt_hits
-        agree = hit_agreement(tri, aov["tri"])
+        agree = pixel_hit_agreement(tri, aov["tri"])
         figures["hit_agreement"] = agree
         same = (np.asarray(tri) == aov["tri"]) & (aov["tri"] >= 0)
         if same.any():

@@ -476,7 +476,7 @@ def report_failures(command: str, store: RunStore) -> int:
 _SCENES: dict = {}
 
 
-def load_scene(config: dict):
+def configured_scene(config: dict):
     """(Scene, load seconds) for a configuration's scene and image settings; cached per process.
 
     The load time is that of the first load (a cached call returns the same figure).
@@ -504,7 +504,7 @@ def gridrt_renderer(config: dict, variant: str | None = None):
     that frame, (H, W, 3) float32.
     """
     from gridrt import Renderer, variants
-    scene, _ = load_scene(config)
+    scene, _ = configured_scene(config)
     variant = variant or config["variant"]
     backend = variants.get(variant).backend or config["backend"]
     r = Renderer(scene, variant, backend=backend, grid=config["grid"], spp=config["spp"])
@@ -542,7 +542,7 @@ def render_frames(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
     per second at the median wall time), kernels (launches per frame), backend, image_sha256
     (``image_digest`` of the last frame).
     """
-    _, load_s = load_scene(config)
+    _, load_s = configured_scene(config)
     r, frame, last = gridrt_renderer(config)
     figs = time_frames(frame, protocol)
     rays = config["width"] * config["height"] * config["spp"] ** 2
@@ -564,12 +564,12 @@ _MITSUBA: dict = {}
 def mitsuba_reference(config: dict):
     """A ``harness.mitsuba_ref.Reference`` for a configuration's scene and settings (cached)."""
     from . import mitsuba_ref
-    variant = mitsuba_ref.VARIANTS[config["backend"]]
+    variant = mitsuba_ref.MITSUBA_VARIANTS[config["backend"]]
     key = (config["scene"], config["width"], config["height"], config["spp"], config["max_depth"], variant)
     if key not in _MITSUBA:
         if len(_MITSUBA) > 4:
             _MITSUBA.clear()
-        scene, _ = load_scene(config)
+        scene, _ = configured_scene(config)
         t0 = time.perf_counter()
         ref = mitsuba_ref.Reference(scene, variant=variant)
         _MITSUBA[key] = {"ref": ref, "convert_s": time.perf_counter() - t0, "image": None}
@@ -626,7 +626,7 @@ def measure_compare(config: dict, protocol: Protocol) -> dict:
     'failed': {name: why} for contenders that cannot run here, 'load_s', 'rays'}.
     """
     from gridrt import BackendError
-    _, load_s = load_scene(config)
+    _, load_s = configured_scene(config)
     renders, built, failed = {}, {}, {}
     for name in config["variant"].split("+"):
         try:
@@ -674,7 +674,7 @@ def measure_hits(config: dict, protocol: Protocol) -> dict:
     from .embree_ref import EmbreeReference, embree_timer, time_mrays
     from .hits import hit_agreement
     from .rays import primary_rays
-    scene, load_s = load_scene({**config, "spp": 1, "max_depth": 0})
+    scene, load_s = configured_scene({**config, "spp": 1, "max_depth": 0})
     o, d = primary_rays(scene.camera)
     embree = EmbreeReference(scene)
     ref = embree.intersect(o, d)

@@ -35,7 +35,7 @@ import drjit as dr  # noqa: E402  (after gridrt, see above)
 import mitsuba as mi  # noqa: E402
 from gridrt.scene import Scene
 
-VARIANTS = {"llvm": "llvm_ad_rgb", "cuda": "cuda_ad_rgb"}
+MITSUBA_VARIANTS = {"llvm": "llvm_ad_rgb", "cuda": "cuda_ad_rgb"}
 """gridrt backend name -> the Mitsuba variant used for the reference."""
 
 EPS_SCALE = 1e-4
@@ -56,9 +56,9 @@ def resolve_variant(variant: str | None = None) -> str:
     """
     if variant is None:
         variant = "cuda" if _backend.has_cuda() else "llvm"
-    variant = VARIANTS.get(variant, variant)
-    if variant not in VARIANTS.values():
-        raise ValueError(f"unknown Mitsuba variant {variant!r}: use one of {sorted(VARIANTS.values())}")
+    variant = MITSUBA_VARIANTS.get(variant, variant)
+    if variant not in MITSUBA_VARIANTS.values():
+        raise ValueError(f"unknown Mitsuba variant {variant!r}: use one of {sorted(MITSUBA_VARIANTS.values())}")
     return variant
 
 

@@ -365,10 +365,10 @@ def _display_path(path: str) -> str:
 
 
 def table_html(t) -> str:
-    """A ``harness.tables.Table`` as HTML: the paper's columns shaded beside ours."""
-    from .tables import _md_value
+    """A ``harness.tablefile.Table`` as HTML: the paper's columns shaded beside ours."""
+    from .tablefile import md_value
     head = "".join(f'<th class="{_side(c)}">{esc(c)}</th>' for c in t.columns)
-    body = "".join("<tr>" + "".join(f'<td class="{_side(c)}">{esc(_md_value(c, v))}</td>' for c, v in zip(t.columns, r))
+    body = "".join("<tr>" + "".join(f'<td class="{_side(c)}">{esc(md_value(c, v))}</td>' for c, v in zip(t.columns, r))
                    + "</tr>" for r in t.rows)
     notes = "".join(f"<p class=\"note\">{_md_inline(n)}</p>" for n in t.notes)
     return (f'<div class="table" id="t-{esc(_slug(t.stem))}"><h4>{esc(t.title)}</h4>{notes}<div class="scroll">'

@@ -24,7 +24,6 @@ In every table a column ``paper_X`` holds the paper's column X of harness/paper_
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import functools
 import math
@@ -32,12 +31,13 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from gridrt.intersectors import NAMES as INTERSECTORS
 
 from . import cluster, flags, paper
 from .files import replacing
+from .tablefile import Table, write_table
 from .measure import (MITSUBA, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
                       measure_compare, measure_frames, measure_hits, measure_quality, platform_info, platform_name,
                       platform_slug, platforms, report_failures, run_jobs, scaled_size, scene_settings)
@@ -238,72 +238,8 @@ def _mtime(path):
 
 
 # ---------------------------------------------------------------------------------------------
-# tables as data, and their files
+# speeds and ratios from the records
 # ---------------------------------------------------------------------------------------------
-@dataclass
-class Table:
-    """A table: rows of values under columns; ``notes`` are printed under the title in Markdown."""
-    stem: str
-    title: str
-    columns: list[str]
-    rows: list[list]
-    notes: list[str] = field(default_factory=list)
-
-
-def _md_value(col: str, v) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "inf"
-        if "ssim" in col or "agree" in col:
-            return f"{v:.4f}"
-        if "fraction" in col or "acne" in col or "off_pixels" in col or "disagree" in col:
-            return f"{v:.2e}" if 0 < abs(v) < 1e-3 else f"{v:.4f}"
-        a = abs(v)
-        return f"{v:.0f}" if a >= 1000 else f"{v:.1f}" if a >= 10 else f"{v:.2f}" if a >= 0.1 else f"{v:.3g}"
-    return str(v)
-
-
-def _csv_value(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else f"{v:.6g}"
-    return str(v)
-
-
-def write_table(t: Table, folder: str) -> list[str]:
-    """Write ``<stem>.md`` (title, notes, pipe table) and ``<stem>.csv`` (header, rows) into folder."""
-    os.makedirs(folder, exist_ok=True)
-    md = os.path.join(folder, t.stem + ".md")
-    lines = [f"# {t.title}", ""]
-    lines += [f"{n}" for n in t.notes] + ([""] if t.notes else [])
-    lines.append("| " + " | ".join(t.columns) + " |")
-    lines.append("|" + "|".join("---" for _ in t.columns) + "|")
-    for r in t.rows:
-        lines.append("| " + " | ".join(_md_value(c, v) for c, v in zip(t.columns, r)) + " |")
-    with replacing(md) as f:
-        f.write("\n".join(lines) + "\n")
-    path = os.path.join(folder, t.stem + ".csv")
-    with replacing(path, newline="") as f:
-        w = csv.writer(f)
-        w.writerow(t.columns)
-        for r in t.rows:
-            w.writerow([_csv_value(v) for v in r])
-    return [md, path]
-
-
-def read_csv(path: str) -> list[dict]:
-    """A table's CSV as dicts of strings (for tests and later analysis)."""
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def _ratio(a, b):
     return a / b if a is not None and b else None
 

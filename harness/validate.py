@@ -67,8 +67,8 @@ def _reference(path: str, width: int | None, backend: str) -> dict:
         try:
             scene = load_scene(path, width=w, height=h)
             t0 = time.perf_counter()
-            ref = mr.render_whitted(scene, mr.VARIANTS[backend])
-            aov = mr.render_aov(scene, mr.VARIANTS[backend])
+            ref = mr.render_whitted(scene, mr.MITSUBA_VARIANTS[backend])
+            aov = mr.render_aov(scene, mr.MITSUBA_VARIANTS[backend])
             _REFERENCE[key] = {"scene": scene, "ref": ref, "aov": aov, "seconds": time.perf_counter() - t0}
         except Exception as e:  # a broken scene must not stop the others
             _REFERENCE[key] = {"error": f"{type(e).__name__}: {e}"}
@@ -157,7 +157,7 @@ def main(argv=None) -> int:
                                     if gridrt.variants.get(v).backend in (None, backend)]
         out_root = args.out or os.path.join(REPO, "results", "validation", backend)
         cases = [(path, v, backend, width) for path in paths for v in variants]
-        print(f"gridrt vs Mitsuba {mr.VARIANTS[backend]} on {backend}: {len(paths)} scenes x {len(variants)} "
+        print(f"gridrt vs Mitsuba {mr.MITSUBA_VARIANTS[backend]} on {backend}: {len(paths)} scenes x {len(variants)} "
               "variants", flush=True)
         found: dict[int, dict] = {}
         scenes_seen = set()
@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     os.makedirs(out_root, exist_ok=True)
     from harness.files import replacing
     with replacing(os.path.join(out_root, "summary.json")) as fh:
-        json.dump({"backend": backend, "mitsuba_variant": mr.VARIANTS[backend], "platform": info,
+        json.dump({"backend": backend, "mitsuba_variant": mr.MITSUBA_VARIANTS[backend], "platform": info,
                    "results": results}, fh, indent=2)
     with replacing(os.path.join(out_root, "summary.csv"), newline="") as fh:
         wr = csv.writer(fh)

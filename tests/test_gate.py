@@ -31,7 +31,7 @@ SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml")))
 VARIANTS = tuple(getattr(getattr(gridrt, "variants", None), "NAMES", ()))
 WIDTH = 96
 BACKEND = os.environ.get("GRIDRT_GATE_BACKEND", "llvm")
-MI_VARIANT = mr.VARIANTS[BACKEND]
+MI_VARIANT = mr.MITSUBA_VARIANTS[BACKEND]
 FAILURES = os.path.join(ROOT, "results", "gate-failures")
 
 

@@ -4,11 +4,9 @@ import pytest
 
 import gridrt
 from gridrt import Material, Renderer
-from gridrt.variants import NAMES
+from gridrt.variants import NAMES as VARIANTS
 
 from . import analytic
-
-VARIANTS = list(NAMES)
 
 
 def render(scene, variant, **kw):

@@ -14,6 +14,7 @@ import shutil
 import pytest
 
 from harness import measure, paper, tables
+from harness.tablefile import read_csv
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def tag(backend):
 
 
 def _csv(results, stem):
-    return tables.read_csv(os.path.join(results, "tables", stem + ".csv"))
+    return read_csv(os.path.join(results, "tables", stem + ".csv"))
 
 
 def _num(text):

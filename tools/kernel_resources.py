@@ -74,8 +74,8 @@ def frame_kernels(scene_name: str, variant: str):
     """(kernel history entries of one traced frame, renderer)."""
     import drjit as dr
     import gridrt
-    from gridrt.sceneio import load_scene
-    scene = load_scene(os.path.join(ROOT, "scenes", f"{scene_name}.toml"))
+    from harness.scenes import load
+    scene = load(scene_name)
     r = gridrt.Renderer(scene, variant, backend="cuda", freeze=False)
     r.render()  # compiles
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):

@@ -89,8 +89,8 @@ def gridrt_frames(backend, scene_name, frozen, frames=20, save=None):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     sys.path.insert(0, root)
     import gridrt
-    from gridrt.sceneio import load_scene
-    scene = load_scene(os.path.join(root, "scenes", f"{scene_name}.toml"))
+    from harness.scenes import load
+    scene = load(scene_name)
     r = gridrt.Renderer(scene, "gpu-ii", backend=backend, freeze=frozen)
     first = r.render()
     walls, kernels, same = [], [], True
