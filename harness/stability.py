@@ -43,6 +43,7 @@ from gridrt.intersectors import NAMES as INTERSECTORS
 
 from .bruteforce import intersect_bruteforce
 from .rays import axis_rays, nonfinite_rays, random_rays, random_soup
+from .shapes import box, icosphere, merge, plane
 from .timing import Protocol, time_calls
 
 REPORT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stability.md")
@@ -179,49 +180,6 @@ class Tracer:
 
 # -- meshes --------------------------------------------------------------------------------------------
 
-def sphere(level: int = 3, radius: float = 1.0, centre=(0.0, 0.0, 0.0)):
-    """A closed subdivided icosahedron: vertices (V, 3) float32, faces (20 * 4^level, 3) int32."""
-    import trimesh
-    m = trimesh.creation.icosphere(subdivisions=level, radius=radius)
-    return (m.vertices + np.asarray(centre, np.float64)).astype(np.float32), m.faces.astype(np.int32)
-
-
-def plane(n: int = 12, x: float = 0.0, size: float = 12.0):
-    """An n x n grid of quads (2 triangles each) in the plane x = const, y and z in [0, size]."""
-    k = np.arange(n + 1) * (size / n)
-    yy, zz = np.meshgrid(k, k, indexing="ij")
-    v = np.stack([np.full(yy.size, x), yy.ravel(), zz.ravel()], axis=1)
-    i = np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]
-    a, b, c, d = i.ravel(), i.ravel() + n + 1, i.ravel() + n + 2, i.ravel() + 1
-    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    return v.astype(np.float32), f.astype(np.int32)
-
-
-def cube(lo, hi):
-    """A closed box with outward-facing triangles (counter-clockwise seen from outside)."""
-    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    # Orient every face away from the centre.
-    c = 0.5 * (lo + hi)
-    p = v[f]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    inward = np.einsum("ij,ij->i", n, p.mean(axis=1) - c) < 0
-    f[inward] = f[inward][:, ::-1]
-    return v.astype(np.float32), f.astype(np.int32)
-
-
-def merge(*parts):
-    """Concatenate (vertices, faces) pairs into one mesh."""
-    vs, fs, base = [], [], 0
-    for v, f in parts:
-        vs.append(np.asarray(v, np.float32))
-        fs.append(np.asarray(f, np.int64) + base)
-        base += len(v)
-    return np.concatenate(vs), np.concatenate(fs).astype(np.int32)
-
-
 def _unit(rng, n):
     d = rng.standard_normal((n, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -286,8 +244,8 @@ def mismatch(h, ref, keep=None) -> float:
 
 def watertight_meshes():
     return {
-        "sphere at 0": sphere(3, 1.0, (0.0, 0.0, 0.0)),
-        "sphere at 1.5e5": sphere(3, 1.0, (1.5e5, 0.0, 0.0)),
+        "sphere at 0": icosphere(3, 1.0, (0.0, 0.0, 0.0)),
+        "sphere at 1.5e5": icosphere(3, 1.0, (1.5e5, 0.0, 0.0)),
         "12x12 plane at x=1e6": plane(12, 1e6),
     }
 
@@ -420,7 +378,7 @@ def case_self_intersection(tr: Tracer, n: int = 4000, seed: int = 1, engines=ENG
                  "past it), per scale s.")
     labels = ("reflection self-hit", "refraction self-hit", "shadow self-hit", "refraction lost")
     counts = {engine_label(*e): np.zeros(5) for e in engines}   # the four counts of labels, then hits
-    base_V, F = sphere(2)
+    base_V, F = icosphere(2)
     for scale in scales:
         V = (base_V.astype(np.float64) * scale + scale * _SELF_OFFSET).astype(np.float32)
         o, d, w = _self_rays(scale, n, seed)
@@ -472,7 +430,7 @@ def acne_scene(scale: float = 1.0, width: int = 64, height: int = 48) -> Scene:
 
     The light's intensity grows with scale^2 so that the image does not depend on the scale.
     """
-    sv, sf = sphere(2, 0.5, (0.0, 0.55, 0.0))
+    sv, sf = icosphere(2, 0.5, (0.0, 0.55, 0.0))
     k = 2.0
     fv = np.array([[-k, 0, -k], [k, 0, -k], [k, 0, k], [-k, 0, k]], np.float32)
     ff = np.array([[0, 2, 1], [0, 3, 2]], np.int32)
@@ -834,7 +792,7 @@ def case_invalid(tr: Tracer, n: int = 2000, seed: int = 7, engines=ENGINES) -> l
     table = Table("invalid", "Invalid rays and bounds",
                   "Hit rate of rays that must miss (and must not raise): NaN/Inf components, tmin > tmax, "
                   "NaN or infinite bounds, a zero direction. Every one must be 0.")
-    V, F = sphere(3)
+    V, F = icosphere(3)
     rng = np.random.default_rng(seed)
     bad_o, bad_d = nonfinite_rays(n, seed)
     good_o = (3.0 * _unit(rng, n)).astype(np.float32)
@@ -879,7 +837,7 @@ def _inside_camera(width):
 def mirror_box(max_depth: int, width: int = 32) -> Scene:
     """The camera inside a closed box of perfect mirrors with ambient ka: every pixel is
     exactly (max_depth + 1) * ka (no ray can escape a closed box)."""
-    V, F = cube([-1, -1, -1], [1, 1, 1])
+    V, F = box([-1, -1, -1], [1, 1, 1])
     mat = Material("mirror", ka=[KA] * 3, kd=[0, 0, 0], reflectivity=1.0)
     return Scene(V, F, [mat], 0, _inside_camera(width), ambient=[1, 1, 1], max_depth=max_depth, name="mirror box")
 
@@ -888,7 +846,7 @@ def tir_cube(max_depth: int = 64, width: int = 32) -> Scene:
     """The camera inside a clear glass cube (ior 1.5, ambient ka). A pixel ray whose largest
     direction cosine is below CRITICAL_COS is totally reflected at every wall: (max_depth + 1) ka;
     any other leaves through the first wall it meets: ka (black background)."""
-    V, F = cube([-1, -1, -1], [1, 1, 1])
+    V, F = box([-1, -1, -1], [1, 1, 1])
     mat = Material("glass", ka=[KA] * 3, kd=[0, 0, 0], opacity=0.0, ior=1.5)
     return Scene(V, F, [mat], 0, _inside_camera(width), ambient=[1, 1, 1], max_depth=max_depth, name="TIR cube")
 

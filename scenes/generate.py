@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+from harness.shapes import lattice_faces  # noqa: E402  (the mesh builders the tests and the stability suite share)
 
 # Stanford meshes shipped in scenes/meshes/: file name -> bounding box (lo, hi) from SOURCES.md,
 # used only to aim the cameras.
@@ -81,19 +83,6 @@ def _unit(a: np.ndarray) -> np.ndarray:
     return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
-def _grid_faces(rows: int, cols: int, wrap_cols: bool, offset: int = 0, wrap_rows: bool = False) -> np.ndarray:
-    """Two triangles per cell of a (rows(+1)) x cols(+1) vertex lattice, row-major; a wrapped axis
-    has no extra lattice line and its last cells close onto the first line."""
-    width = cols if wrap_cols else cols + 1
-    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-    i_next = (i + 1) % rows if wrap_rows else i + 1
-    j_next = (j + 1) % width if wrap_cols else j + 1
-    a, b = i * width + j, i * width + j_next
-    c, d = i_next * width + j, i_next * width + j_next
-    tris = np.stack([np.stack([a, c, b], -1), np.stack([b, c, d], -1)], 2)
-    return tris.reshape(-1, 3) + offset
-
-
 def sphere(name, mat, radius, n_lon, bands) -> Mesh:
     """UV sphere centred at the origin: 2 * n_lon * (bands - 1) triangles, smooth normals."""
     theta = np.pi * np.arange(1, bands) / bands                  # ring latitudes, pole excluded
@@ -104,7 +93,7 @@ def sphere(name, mat, radius, n_lon, bands) -> Mesh:
     top, bottom = len(ring), len(ring) + 1
     j = np.arange(n_lon)
     faces = [np.stack([np.full(n_lon, top), j, (j + 1) % n_lon], -1),
-             _grid_faces(bands - 2, n_lon, wrap_cols=True)]
+             lattice_faces(bands - 2, n_lon, wrap_cols=True)]
     last = (bands - 2) * n_lon
     faces.append(np.stack([np.full(n_lon, bottom), last + (j + 1) % n_lon, last + j], -1))
     f = np.vstack(faces)
@@ -120,7 +109,7 @@ def torus(name, mat, major, minor, n_major, n_minor) -> Mesh:
     centre = np.stack([np.cos(uu), 0 * uu, -np.sin(uu)], -1).reshape(-1, 3) * major
     v = centre + minor * n
     # rows = major steps, columns = minor steps, both wrapping
-    f = _grid_faces(n_major, n_minor, wrap_cols=True, wrap_rows=True)
+    f = lattice_faces(n_major, n_minor, wrap_cols=True, wrap_rows=True)
     return Mesh(name, v, f, [mat] * len(f), n)
 
 
@@ -135,8 +124,8 @@ def _flat_quads(corners_list, k, mats):
         a, b = np.meshgrid(s, s, indexing="ij")
         vs.append((o + a[..., None] * eu + b[..., None] * ev).reshape(-1, 3))
         ns.append(np.broadcast_to(_unit(np.cross(eu, ev)), vs[-1].shape))
-        # lattice rows run along eu; _grid_faces' (a, c, b) is counter-clockwise about eu x ev
-        fs.append(_grid_faces(k, k, wrap_cols=False, offset=base))
+        # lattice rows run along eu; lattice_faces' (a, c, b) is counter-clockwise about eu x ev
+        fs.append(lattice_faces(k, k, wrap_cols=False, offset=base))
         ms += [m] * (2 * k * k)
         base += len(vs[-1])
     return np.vstack(vs), np.vstack(fs), ms, np.vstack(ns)
@@ -253,7 +242,7 @@ def torus_knot(name, mat, p, q, scale, tube, n_seg, n_tube) -> Mesh:
     w = 2 * np.pi * np.arange(n_tube) / n_tube
     nrm = (np.cos(w)[None, :, None] * normal[:, None] + np.sin(w)[None, :, None] * binormal[:, None])
     v = (c[:, None] + tube * nrm).reshape(-1, 3)
-    f = _grid_faces(n_seg, n_tube, wrap_cols=True, wrap_rows=True)
+    f = lattice_faces(n_seg, n_tube, wrap_cols=True, wrap_rows=True)
     mesh = Mesh(name, v, f, [mat] * len(f), nrm.reshape(-1, 3))
     if _signed_volume(mesh) < 0:          # the frame's handedness decides the winding
         mesh.f = mesh.f[:, ::-1].copy()

@@ -2,45 +2,9 @@
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 from gridrt import Camera, Light, Material, Scene
-
-
-def icosphere(level: int, radius: float = 1.0, centre=(0.0, 0.0, 0.0)):
-    """Vertices (V,3) on the sphere and outward-wound faces (F,3) of a subdivided icosahedron
-    (20 * 4^level faces)."""
-    m = trimesh.creation.icosphere(subdivisions=level, radius=radius)
-    return (m.vertices + np.asarray(centre)).astype(np.float32), m.faces.astype(np.int32)
-
-
-def quad(corner, edge_a, edge_b):
-    """Two triangles spanning corner + s*edge_a + t*edge_b, s,t in [0,1]: (4,3) vertices, (2,3) faces."""
-    c, a, b = (np.asarray(x, np.float64) for x in (corner, edge_a, edge_b))
-    v = np.array([c, c + a, c + a + b, c + b], np.float32)
-    return v, np.array([[0, 1, 2], [0, 2, 3]], np.int32)
-
-
-def box(lo, hi):
-    """Closed axis-aligned box: (8,3) vertices, (12,3) faces."""
-    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], np.float32)
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.int32)
-    return v, f
-
-
-def combine(parts):
-    """[(vertices, faces, material id), ...] -> vertices, faces, material ids, object ids."""
-    vs, fs, ms, os_ = [], [], [], []
-    base = 0
-    for i, (v, f, mat) in enumerate(parts):
-        vs.append(v)
-        fs.append(f + base)
-        ms.append(np.full(len(f), mat, np.int32))
-        os_.append(np.full(len(f), i, np.int32))
-        base += len(v)
-    return np.concatenate(vs), np.concatenate(fs), np.concatenate(ms), np.concatenate(os_)
+from harness.shapes import box, combine, icosphere, quad
 
 
 def inside_sphere(width=48, height=36, level=6) -> Scene:

@@ -5,6 +5,7 @@ import pytest
 import gridrt
 from gridrt import Material, Renderer
 from gridrt.variants import NAMES as VARIANTS
+from harness import shapes
 
 from . import analytic
 
@@ -83,10 +84,10 @@ def test_transparent_occluder_leaves_seventy_percent(variant):
 
 def all_effects_scene(width=64, height=48, ray_tree="list"):
     """Mirror sphere, glass sphere, diffuse floor, two lights: every effect of the model."""
-    a = analytic.icosphere(2, 0.6, (-0.7, 0.6, 0))
-    b = analytic.icosphere(2, 0.5, (0.7, 0.5, 0.3))
-    fl = analytic.quad([-4, 0, -4], [8, 0, 0], [0, 0, 8])
-    v, f, mids, oids = analytic.combine([(a[0], a[1], 0), (b[0], b[1], 1), (fl[0], fl[1], 2)])
+    a = shapes.icosphere(2, 0.6, (-0.7, 0.6, 0))
+    b = shapes.icosphere(2, 0.5, (0.7, 0.5, 0.3))
+    fl = shapes.quad([-4, 0, -4], [8, 0, 0], [0, 0, 8])
+    v, f, mids, oids = shapes.combine([(a[0], a[1], 0), (b[0], b[1], 1), (fl[0], fl[1], 2)])
     mats = [Material("mirror", kd=[0.1] * 3, ks=[0.6] * 3, ns=40, reflectivity=0.7, ka=[0.1] * 3),
             Material("glass", kd=[0.05] * 3, ks=[0.5] * 3, ns=60, opacity=0.2, ior=1.5),
             Material("floor", kd=[0.7, 0.6, 0.4], ka=[0.7, 0.6, 0.4])]

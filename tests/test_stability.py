@@ -13,6 +13,7 @@ import pytest
 import gridrt
 from gridrt.grid import GridError, build_grid
 from harness import stability as st
+from harness.shapes import icosphere
 
 FP32 = [(i, "fp32") for i in st.INTERSECTORS]
 FP64 = [(i, "fp64") for i in st.INTERSECTORS]
@@ -65,7 +66,7 @@ def test_fp16_reports_scenes_beyond_its_range(watertight):
 def test_ray_far_from_the_origin_through_an_edge_hits():
     """Regression: the DDA set-up in float32 shifted the grid by a tenth of a cell at x = 1.5e5,
     and this ray (through an edge of a closed sphere, from inside) fell between cells."""
-    V, F = st.sphere(3, 1.0, (1.5e5, 0.0, 0.0))
+    V, F = icosphere(3, 1.0, (1.5e5, 0.0, 0.0))
     o = np.array([[1.4999947e05, 5.6664463e-02, -5.3143603e-01]], np.float32)
     d = np.array([[0.00297947, -0.02683462, -0.31721774]], np.float32)
     for grid in ("auto", 1):
@@ -75,7 +76,7 @@ def test_ray_far_from_the_origin_through_an_edge_hits():
 
 def test_fp16_storage_refuses_coordinates_it_cannot_hold():
     """Regression: vertices beyond 65504 were stored as inf and every ray silently missed."""
-    V, F = st.sphere(1, 1.0, (1.5e5, 0.0, 0.0))
+    V, F = icosphere(1, 1.0, (1.5e5, 0.0, 0.0))
     with pytest.raises(ValueError, match="float16.*fp32"):
         gridrt.intersect((V, F), V[:1], np.ones((1, 3)), precision="fp16", backend="llvm")
     with pytest.raises(ValueError, match="float16"):

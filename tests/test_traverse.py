@@ -2,12 +2,11 @@
 import numpy as np
 
 import gridrt
-
-from . import analytic
+from harness import shapes
 
 
 def test_counting_work_leaves_hits_unchanged():
-    v, f = analytic.icosphere(2)
+    v, f = shapes.icosphere(2)
     q = gridrt.HitQuery((v, f), "moller", grid=6, backend="llvm")
     rng = np.random.default_rng(3)
     o = rng.uniform(-3, 3, (2000, 3)).astype(np.float32)
@@ -68,10 +67,10 @@ def test_skipping_empty_cells_leaves_every_query_unchanged():
 def test_skipping_steps_fewer_cells():
     """A sphere in a box six times its size (two specks fix the corners): the plain DDA steps
     through the empty space cell by cell, skipping crosses it in a few jumps."""
-    sphere = analytic.icosphere(2)
+    sphere = shapes.icosphere(2)
     specks = [(np.array([c, c + [0.01, 0, 0], c + [0, 0.01, 0]], np.float32), np.array([[0, 1, 2]]), 0)
               for c in (np.full(3, -3.0), np.full(3, 3.0))]
-    v, f, _, _ = analytic.combine([(sphere[0], sphere[1], 0), *specks])
+    v, f, _, _ = shapes.combine([(sphere[0], sphere[1], 0), *specks])
     o = np.tile([[0.0, 0.0, 5.0]], (64, 1)).astype(np.float32)
     d = np.tile([[0.0, 0.0, -1.0]], (64, 1)).astype(np.float32)
     o[:, 0] = np.linspace(-0.9, 0.9, 64)
