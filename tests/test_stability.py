@@ -13,7 +13,11 @@ import pytest
 import gridrt
 from gridrt.grid import GridError, build_grid
 from harness import stability as st
+from harness.rays import random_soup
 from harness.shapes import icosphere
+from harness.stability_core import PRECISIONS
+from harness.stability_hits import largest_grid, near_segment_rays
+from harness.stability_images import acne_scene
 
 FP32 = [(i, "fp32") for i in st.INTERSECTORS]
 FP64 = [(i, "fp64") for i in st.INTERSECTORS]
@@ -80,7 +84,7 @@ def test_fp16_storage_refuses_coordinates_it_cannot_hold():
     with pytest.raises(ValueError, match="float16.*fp32"):
         gridrt.intersect((V, F), V[:1], np.ones((1, 3)), precision="fp16", backend="llvm")
     with pytest.raises(ValueError, match="float16"):
-        gridrt.Renderer(st.acne_scene(1e5, 8, 6), "fp16", backend="llvm")
+        gridrt.Renderer(acne_scene(1e5, 8, 6), "fp16", backend="llvm")
 
 
 # -- self-intersection and acne ------------------------------------------------------------------------
@@ -134,7 +138,7 @@ def test_scale_and_offset_sweeps(tr):
 
 def test_degenerate_triangles(tr):
     table = st.case_degenerate(tr, n=1000)[0]
-    every = [(i, p) for p in st.PRECISIONS for i in st.INTERSECTORS]
+    every = [(i, p) for p in PRECISIONS for i in st.INTERSECTORS]
     # Zero-area triangles are never hit, in any precision.
     assert _max(table, every, ["collinear / zero-area"]) == 0.0
     copies = ["1000 copies: first hit", "1000 copies: all-hits count"]
@@ -149,8 +153,8 @@ def test_zero_area_triangles_are_missed_by_rays_grazing_them():
     V = np.array([[0, 0, 0], [1, 1, 1], [0.5, 0.5, 0.5], [0.25, 0.5, 0.75], [0.75, 1.5, 2.25], [1.0, 2.0, 3.0]],
                  np.float32)
     F = np.array([[0, 1, 2], [3, 4, 5]], np.int32)
-    o, d = st.near_segment_rays(V, F, 4000, seed=9)
-    for prec in st.PRECISIONS:
+    o, d = near_segment_rays(V, F, 4000, seed=9)
+    for prec in PRECISIONS:
         for isect in st.INTERSECTORS:
             h = gridrt.intersect((V, F), o, d, intersector=isect, precision=prec, backend="llvm")
             assert not h.hit.any(), (isect, prec, int(h.hit.sum()))
@@ -163,9 +167,9 @@ def test_grid_extremes(tr):
 
 
 def test_largest_grid_under_a_budget_is_the_largest():
-    V, F = st.random_soup(50, 1)
+    V, F = random_soup(50, 1)
     budget = 2**20
-    n = st.largest_grid(V, F, budget)
+    n = largest_grid(V, F, budget)
     build_grid(V, F, n, max_bytes=budget)
     with pytest.raises(GridError, match="max_bytes"):
         build_grid(V, F, n + 1, max_bytes=budget)
