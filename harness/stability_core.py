@@ -32,7 +32,7 @@ def engine_label(isect: str, prec: str) -> str:
 # -- tables ------------------------------------------------------------------------------------------
 
 @dataclass
-class Table:
+class CaseTable:
     """One case's results: a value per engine (row) and sub-case (column), and each engine's speed.
 
     cells[(row, column)] is a float, or a string saying why there is no number (the engine cannot
@@ -130,10 +130,10 @@ class Tracer:
                 return "beyond fp16 range"
             raise
 
-    def run(self, table: Table, row: str, q, o, d, **kw):
+    def run(self, table: CaseTable, row: str, q, o, d, **kw):
         return self.timed(table, row, len(o), lambda: q.run(o, d, **kw))
 
-    def timed(self, table: Table, row: str, rays: int, fn):
+    def timed(self, table: CaseTable, row: str, rays: int, fn):
         """Run ``fn()`` (repeats + 1 times when timing) and book ``rays`` rays to ``row``."""
         if self.repeats:  # the first call warms up; the median of the repeats is booked
             timing, out = time_calls(fn, Protocol(1, self.repeats))

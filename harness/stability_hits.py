@@ -12,7 +12,7 @@ from gridrt.grid import GridError, build_grid
 from .bruteforce import intersect_bruteforce
 from .rays import axis_rays, nonfinite_rays, random_rays, random_soup
 from .shapes import icosphere, merge, plane
-from .stability_core import (EDGE_EPS, ENGINES, REFERENCE, TIE_REL, Table, Tracer, _aim, _in_ball, _interior,
+from .stability_core import (EDGE_EPS, ENGINES, REFERENCE, TIE_REL, CaseTable, Tracer, _aim, _in_ball, _interior,
                              _reference, _unambiguous, _unit, engine_label, mismatch)
 
 
@@ -54,8 +54,8 @@ def watertight_rays(name, V, F, n, seed=0):
     return sets
 
 
-def case_watertight(tr: Tracer, n: int = 20000, seed: int = 0, engines=ENGINES) -> list[Table]:
-    table = Table("watertight", "Watertightness: rays that must hit",
+def case_watertight(tr: Tracer, n: int = 20000, seed: int = 0, engines=ENGINES) -> list[CaseTable]:
+    table = CaseTable("watertight", "Watertightness: rays that must hit",
                   "Miss rate of rays that cannot miss: from random points inside a closed sphere "
                   "(radius 1, 1280 triangles; at the origin and at x = 1.5e5) in random directions, and "
                   "from either side of a 12x12 quad plane at x = 1e6 towards its interior; 'edges' and "
@@ -137,8 +137,8 @@ def secondary_rays(q, o, d, w, ior=1.5):
 
 
 def case_self_intersection(tr: Tracer, n: int = 4000, seed: int = 1, engines=ENGINES,
-                           scales=SELF_SCALES) -> list[Table]:
-    pooled = Table("self_intersection", "Self-intersection of secondary rays (pooled over scales 1e-8 .. 1e8)",
+                           scales=SELF_SCALES) -> list[CaseTable]:
+    pooled = CaseTable("self_intersection", "Self-intersection of secondary rays (pooled over scales 1e-8 .. 1e8)",
                    "Rays leave the hit points of primary rays on a sphere (radius s, 320 triangles, "
                    "coordinates of the order of s for s = 1e-8, 1e-6, ..., 1e8, so that hit-point "
                    "coordinates spread log-uniformly over 1e-8 .. 1e8) with the offset of gridrt.whitted "
@@ -146,10 +146,10 @@ def case_self_intersection(tr: Tracer, n: int = 4000, seed: int = 1, engines=ENG
                    "sphere it left (reflection and shadow rays must miss a convex mesh; a refracted ray "
                    "must travel at least 1.4 s). 'refraction lost': the refracted ray misses the far side "
                    "altogether (the offset carried it past). Rates over primary hits.")
-    by_scale = Table("self_by_scale", "Self-intersection by scale",
+    by_scale = CaseTable("self_by_scale", "Self-intersection by scale",
                      "Rate of secondary rays (reflection, refraction and shadow together) that hit the "
                      "surface they left, per scale s of the sphere.")
-    lost = Table("lost_by_scale", "Lost refraction by scale",
+    lost = CaseTable("lost_by_scale", "Lost refraction by scale",
                  "Rate of refracted rays that miss the far side of the sphere (the offset carried them "
                  "past it), per scale s.")
     labels = ("reflection self-hit", "refraction self-hit", "shadow self-hit", "refraction lost")
@@ -275,8 +275,8 @@ def _excluded_note(excluded: dict) -> str:
             f"terms, or two hits within {TIE_REL:g} relative) are left out: {parts}.")
 
 
-def case_grazing(tr: Tracer, n: int = 4000, seed: int = 2, engines=ENGINES) -> list[Table]:
-    table = Table("grazing", "Grazing, axis-parallel and grid-aligned rays",
+def case_grazing(tr: Tracer, n: int = 4000, seed: int = 2, engines=ENGINES) -> list[CaseTable]:
+    table = CaseTable("grazing", "Grazing, axis-parallel and grid-aligned rays",
                   "Mismatch rate against the float64 brute force (different hit/miss, or a different "
                   "triangle not tied with the reference's) on a 300-triangle soup in the unit cube "
                   "(with spanning, axis-plane, sliver and zero-area triangles) plus a quad at z = 0.37.")
@@ -293,11 +293,11 @@ OFFSET_SWEEP = (1e1, 1e3, 1e5, 1e7)
 _OFFSET_DIR = np.array([1.0, -0.7, 0.4])
 
 
-def case_scale(tr: Tracer, n: int = 3000, seed: int = 3, engines=ENGINES) -> list[Table]:
-    scale = Table("scale", "Scale sweep",
+def case_scale(tr: Tracer, n: int = 3000, seed: int = 3, engines=ENGINES) -> list[CaseTable]:
+    scale = CaseTable("scale", "Scale sweep",
                   "Mismatch rate against the float64 brute force for a 200-triangle soup scaled by s "
                   "(the cube [0, s]^3), rays from harness.rays.random_rays around it.")
-    offset = Table("offset", "Offset sweep",
+    offset = CaseTable("offset", "Offset sweep",
                    "The same soup at scale 1 translated by T (1, -0.7, 0.4): mismatch rate against the "
                    "float64 brute force on the same float32 input (at T = 1e7 float32 rounds coordinates "
                    "to whole units, so the mesh itself is coarse; both engines see that mesh).")
@@ -380,8 +380,8 @@ def copies_mesh(copies: int = 1000):
     return V, F
 
 
-def case_degenerate(tr: Tracer, n: int = 4000, seed: int = 4, engines=ENGINES) -> list[Table]:
-    table = Table("degenerate", "Degenerate geometry",
+def case_degenerate(tr: Tracer, n: int = 4000, seed: int = 4, engines=ENGINES) -> list[CaseTable]:
+    table = CaseTable("degenerate", "Degenerate geometry",
                   "'collinear / zero-area': hit rate of rays passing within 1e-6 (20% exactly through) "
                   "of triangles with exactly collinear or repeated corners: must be 0. 'sliver w': "
                   "mismatch rate against the brute force for rays aimed at slivers (length about 0.5) whose "
@@ -463,8 +463,8 @@ def grid_scenes(max_bytes: int, seed: int = 6) -> dict:
     return out
 
 
-def case_grid(tr: Tracer, n: int = 3000, seed: int = 6, max_bytes: int = 2**28, engines=ENGINES) -> list[Table]:
-    table = Table("grid", "Grid extremes",
+def case_grid(tr: Tracer, n: int = 3000, seed: int = 6, max_bytes: int = 2**28, engines=ENGINES) -> list[CaseTable]:
+    table = CaseTable("grid", "Grid extremes",
                   "Mismatch rate against the float64 brute force with random and aimed rays, for grids at "
                   "the extremes of resolution and occupancy.")
     excluded = {}
@@ -482,8 +482,8 @@ def case_grid(tr: Tracer, n: int = 3000, seed: int = 6, max_bytes: int = 2**28, 
 
 # -- case: invalid rays ------------------------------------------------------------------------------------
 
-def case_invalid(tr: Tracer, n: int = 2000, seed: int = 7, engines=ENGINES) -> list[Table]:
-    table = Table("invalid", "Invalid rays and bounds",
+def case_invalid(tr: Tracer, n: int = 2000, seed: int = 7, engines=ENGINES) -> list[CaseTable]:
+    table = CaseTable("invalid", "Invalid rays and bounds",
                   "Hit rate of rays that must miss (and must not raise): NaN/Inf components, tmin > tmax, "
                   "NaN or infinite bounds, a zero direction. Every one must be 0.")
     V, F = icosphere(3)

@@ -11,7 +11,7 @@ import gridrt
 from gridrt import Camera, Light, Material, Scene
 
 from .shapes import box, icosphere, merge
-from .stability_core import ENGINES, Table, Tracer, engine_label
+from .stability_core import ENGINES, CaseTable, Tracer, engine_label
 from .stability_hits import SELF_SCALES
 
 
@@ -62,13 +62,13 @@ def render(scene: Scene, isect: str, prec: str, backend: str, tr: Tracer | None 
     return img
 
 
-def case_acne(tr: Tracer, width: int = 64, seed: int = 0, scales=ACNE_SCALES, engines=ENGINES) -> list[Table]:
-    acne = Table("acne", "Shadow acne in images, by scale",
+def case_acne(tr: Tracer, width: int = 64, seed: int = 0, scales=ACNE_SCALES, engines=ENGINES) -> list[CaseTable]:
+    acne = CaseTable("acne", "Shadow acne in images, by scale",
                  "Fraction of pixels darker than the reference by more than 0.01 + 2% (acne: a surface "
                  "shadowing itself) for a faceted sphere on a floor under one light, the whole scene scaled "
                  "by s (light intensity by s^2, so the image should not change). Reference: moller fp64 "
                  "at s = 1.", unit="fps")
-    leak = Table("leaks", "Light leaks in images, by scale",
+    leak = CaseTable("leaks", "Light leaks in images, by scale",
                  "Fraction of pixels brighter than the reference by more than 0.01 + 2% (a shadow ray "
                  "escaping through the occluder, or a wrong surface), same images.", unit="fps")
     height = width * 3 // 4
@@ -160,8 +160,8 @@ def _render_checked(scene, isect, prec, tr, table, row, counter):
     return img
 
 
-def case_shading(tr: Tracer, width: int = 32, engines=ENGINES) -> list[Table]:
-    table = Table("shading", "Shading extremes (Renderer)",
+def case_shading(tr: Tracer, width: int = 32, engines=ENGINES) -> list[CaseTable]:
+    table = CaseTable("shading", "Shading extremes (Renderer)",
                   "Largest absolute pixel error against a closed form: a camera inside a closed mirror box "
                   f"(every pixel (max_depth + 1) * ka, ka = {KA}) at max_depth 0 and 64; inside a glass cube "
                   "where rays below the critical angle are totally reflected 64 times (pixels within 2e-3 "
