@@ -13,10 +13,10 @@ storage, fp32, fp64: the variants of those names), max_depth and spp. ``mode='ax
 knob at a time around the baseline (gpu-ii, grid 'auto', the scene's max_depth, spp 1);
 ``mode='grid'`` measures every combination.
 
-Every configuration records (as a ``harness.measure`` record, kind 'ablate', so a sweep resumes):
+Every configuration records (as a ``harness.runs`` record, kind 'ablate', so a sweep resumes):
 
 * speed: fps (1 / median wall time per frame), the wall and kernel times, and x_base: fps over
-  the baseline's fps, the two timed frame by frame in turn (``measure.time_interleaved``) so that
+  the baseline's fps, the two timed frame by frame in turn (``timing.time_interleaved``) so that
   load from other processes cancels out of the ratio; the Pareto front is taken on x_base;
   fps_mitsuba and fps_mitsuba_traced: Mitsuba's whitted render at the configuration's spp and
   max_depth, frozen (like gridrt's frames) and traced anew, timed in the same turns, and
@@ -57,10 +57,12 @@ from harness import flags
 from harness.files import replacing
 
 from . import cluster
-from .measure import (MITSUBA, MITSUBA_CONTENDERS, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, build_figures,
-                      configured_scene, frames_config, grid_label, gridrt_renderer, image_digest, mitsuba_image,
-                      mitsuba_renderer, platform_info, platform_name, platform_slug, report_failures, run_jobs,
-                      scaled_size, scene_settings, time_interleaved)
+from .measure import (MITSUBA, MITSUBA_CONTENDERS, MITSUBA_TRACED, build_figures, configured_scene, frames_config,
+                      gridrt_renderer, image_digest, mitsuba_image, mitsuba_renderer, scaled_size)
+from .runs import (REPO, Job, RunStore, grid_label, platform_info, platform_name, platform_slug, report_failures,
+                   run_jobs)
+from .scenes import scene_settings
+from .timing import Protocol, time_interleaved
 
 DEFAULT_SCENES = ("Pri_V", "Dragon", "Bunny")
 ABLATION_VARIANTS = ("gpu", "gpu-ml", "gpu-ii", "watertight", "fp16", "fp64")

@@ -52,7 +52,8 @@ from dataclasses import dataclass
 from typing import Callable, Iterator
 
 from .flags import positive_int
-from .measure import BadRecord, Job, Protocol, RunStore, config_key, platform_info, platform_slug
+from .runs import BadRecord, Job, RunStore, config_key, platform_info, platform_slug
+from .timing import Protocol
 
 CORES_ENV = "GRIDRT_WORKER_CORES"
 """Comma-separated cores a local LLVM worker is pinned to (set by ``local`` in its environment)."""
@@ -151,7 +152,7 @@ def resolve_backend(requested: str | None) -> str:
 def local_worker_env(backend: str, workers: int | None) -> list[dict[str, str]]:
     """The environment of each local worker: its own card (CUDA) or its own cores (LLVM)."""
     if backend == "cuda":
-        from .measure import _gpus
+        from .runs import _gpus
         cards = _gpus()
         if not cards:
             raise ClusterError("--cluster local on CUDA: no GPU visible (nvidia-smi lists none)")

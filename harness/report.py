@@ -123,7 +123,7 @@ def _numbers(figures: dict) -> dict:
 def _platform_label(info: dict | None) -> str | None:
     if not info:
         return None
-    from .measure import platform_name
+    from .runs import platform_name
     return platform_name(info)
 
 
@@ -404,7 +404,7 @@ def _git(*args) -> str | None:
 
 def platforms_of(p, results: str) -> list[Platform]:
     """Every (platform, backend) of ``results/runs`` with records of profile ``p``."""
-    from .measure import platform_name
+    from .runs import platform_name
     from .tables import groups
     out = []
     for store, backend in groups(p, os.path.join(results, "runs")):
@@ -587,7 +587,7 @@ def write_report(results: str, out: str | None = None, profile: str = "default",
     sections = [validation_section(sets, images), tables_section(p, plats),
                 plots_section(p, plats, results, img_dir, images), stability_section(results),
                 platform_section(p, plats, sets)]
-    from .measure import commit
+    from .runs import commit
     when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     subtitle = (f"Made by <code>python -m harness report</code> from <code>{esc(_display_path(results))}</code> at "
                 f"{esc(when)}, commit {esc(commit() or 'unknown')}.")

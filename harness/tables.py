@@ -3,7 +3,7 @@
     python -m harness tables [--profile tiny|default|full] [--backend llvm|cuda] [--force]
                              [--scenes Pri_I Dragon ...] [--results DIR] [--tables-only] [--max-seconds S]
 
-Measures what the profile asks for (``harness.measure``: records under DIR/runs/<platform>/,
+Measures what the profile asks for (``harness.measure``, records by ``harness.runs`` under DIR/runs/<platform>/,
 already measured configurations skipped unless --force), then writes, from the records,
 
 * DIR/tables/table_II-IV.{md,csv}: objects, lights, triangles of each scene, ours and the paper's;
@@ -37,10 +37,13 @@ from gridrt.intersectors import NAMES as INTERSECTORS
 
 from . import cluster, flags, paper
 from .files import replacing
+from .measure import (MITSUBA, MITSUBA_TRACED, compare_config, frames_config, measure_compare, measure_frames,
+                      measure_hits, measure_quality, scaled_size)
+from .runs import (REPO, Job, RunStore, grid_label, platform_info, platform_name, platform_slug, platforms,
+                   report_failures, run_jobs)
+from .scenes import scene_settings
 from .tablefile import Table, write_table
-from .measure import (MITSUBA, MITSUBA_TRACED, REPO, Job, Protocol, RunStore, compare_config, frames_config, grid_label,
-                      measure_compare, measure_frames, measure_hits, measure_quality, platform_info, platform_name,
-                      platform_slug, platforms, report_failures, run_jobs, scaled_size, scene_settings)
+from .timing import Protocol
 
 PRI = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V")
 BIG = ("Dragon", "Buddha", "Alexandra")

@@ -127,7 +127,7 @@ def main(argv=None) -> int:
 
     from . import metrics
     from . import mitsuba_ref as mr
-    from .measure import platform_info
+    from .runs import platform_info
 
     paths = scene_paths(args.scene)
     width = None if args.width == 0 else args.width

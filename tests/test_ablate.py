@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from harness import ablate, measure
+from harness import ablate, runs
+from harness.timing import Protocol
 
 
 # -- the Pareto front (fps and SSIM both maximised) -------------------------------------------------
@@ -49,9 +50,9 @@ def test_axes_configurations_vary_one_knob_around_the_baseline():
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("ablation")
-    store = measure.RunStore(str(root / "runs"))
+    store = runs.RunStore(str(root / "runs"))
     rows = ablate.sweep("Pri_I", grids=[2], variants=["gpu-ii", "fp16"], max_depths=[1], spps=[1], width=32,
-                        height=24, protocol=measure.Protocol(1, 1), store=store, progress=False)
+                        height=24, protocol=Protocol(1, 1), store=store, progress=False)
     return root, store, rows
 
 
@@ -81,7 +82,7 @@ def test_tiny_sweep_resumes_and_writes_its_outputs(tiny):
     root, store, rows = tiny
     before = {n: os.stat(os.path.join(store.folder, n)).st_mtime_ns for n in os.listdir(store.folder)}
     again = ablate.sweep("Pri_I", grids=[2], variants=["gpu-ii", "fp16"], max_depths=[1], spps=[1], width=32,
-                         height=24, protocol=measure.Protocol(1, 1), store=store, progress=False)
+                         height=24, protocol=Protocol(1, 1), store=store, progress=False)
     assert {n: os.stat(os.path.join(store.folder, n)).st_mtime_ns for n in os.listdir(store.folder)} == before
     assert [r["fps"] for r in again] == [r["fps"] for r in rows]
     paths = ablate.write_outputs("Pri_I", rows, str(root / "out"), "test platform", "test.llvm")

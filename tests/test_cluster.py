@@ -15,11 +15,12 @@ import distributed  # noqa: F401  (its config defaults loaded before any dask.co
 import psutil
 import pytest
 
-from harness import ablate, cluster, measure, validate
+from harness import ablate, cluster, measure, runs, validate
+from harness.timing import Protocol
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LOCAL2 = cluster.ClusterSpec("local", workers=2)
-def _records(store: measure.RunStore) -> dict[str, dict]:
+def _records(store: runs.RunStore) -> dict[str, dict]:
     return {r["key"]: r for r in store.records()}
 
 
@@ -27,15 +28,15 @@ def _records(store: measure.RunStore) -> dict[str, dict]:
 # a real sweep: cluster records against serial records
 # ---------------------------------------------------------------------------------------------
 SWEEP = dict(grids=[1, 2], variants=["gpu-ii", "fp16"], max_depths=[1], spps=[1], width=32, height=24,
-             protocol=measure.Protocol(1, 1), progress=False, log=None)
+             protocol=Protocol(1, 1), progress=False, log=None)
 
 
 def test_local_cluster_sweep_records_equal_the_serial_ones(tmp_path):
-    serial = measure.RunStore(str(tmp_path / "serial"))
+    serial = runs.RunStore(str(tmp_path / "serial"))
     rows = ablate.sweep("Pri_I", store=serial, **SWEEP)
     with cluster.session(LOCAL2, "llvm", progress=False, log=lambda m: None) as s:
         assert len(s.client.nthreads()) == 2 and set(s.client.nthreads().values()) == {1}
-        store = measure.RunStore(str(tmp_path / "cluster"), s.slug)
+        store = runs.RunStore(str(tmp_path / "cluster"), s.slug)
         crows = ablate.sweep("Pri_I", store=store, run=s.run_jobs, **SWEEP)
         cores = s.client.run(lambda: sorted(os.sched_getaffinity(0)))
     a, b = _records(serial), _records(store)
@@ -85,7 +86,7 @@ def measure_or_die(config: dict, protocol) -> dict:
     if config.get("raise") and os.path.exists(config["raise"]):
         raise MemoryError("out of device memory (on purpose)")
     with open(config["log"], "a") as f:
-        f.write(measure.config_key(config) + "\n")
+        f.write(runs.config_key(config) + "\n")
     return {"square": config["x"] ** 2}
 
 
@@ -99,7 +100,7 @@ def _jobs(tmp_path, n=6, die=None, raising=None):
         if x == raising:
             c["raise"] = str(tmp_path / f"raise{x}")
             (tmp_path / f"raise{x}").write_text("")
-        jobs.append(measure.Job(c, measure_or_die, None))
+        jobs.append(runs.Job(c, measure_or_die, None))
     return jobs
 
 
@@ -110,12 +111,12 @@ def _measured(tmp_path) -> list[str]:
 
 def test_a_worker_killed_mid_task_loses_nothing_and_the_rerun_completes(tmp_path):
     jobs = _jobs(tmp_path, die={1: "once", 3: "always"}, raising=4)
-    keys = [measure.config_key(j.config) for j in jobs]
+    keys = [runs.config_key(j.config) for j in jobs]
     logs = []
     # Two tries per task: job 1's worker dies once (its second try succeeds), job 3's always.
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
         with cluster.session(LOCAL2, "llvm", progress=False, log=lambda m: None) as s:
-            store = measure.RunStore(str(tmp_path / "runs"), s.slug)
+            store = runs.RunStore(str(tmp_path / "runs"), s.slug)
             records = s.run_jobs(jobs, store, log=logs.append)
             assert s.failed == 2
     assert [r is not None for r in records] == [True, True, True, False, False, True]
@@ -139,7 +140,7 @@ def test_a_worker_killed_mid_task_loses_nothing_and_the_rerun_completes(tmp_path
     before = {n: os.stat(os.path.join(store.folder, n)).st_mtime_ns for n in os.listdir(store.folder)
               if n.endswith(".json")}
     with cluster.session(LOCAL2, "llvm", progress=False, log=lambda m: None) as s:
-        store2 = measure.RunStore(str(tmp_path / "runs"), s.slug)
+        store2 = runs.RunStore(str(tmp_path / "runs"), s.slug)
         again = s.run_jobs(jobs, store2)
     assert [r["figures"]["square"] for r in again] == [x * x for x in range(6)]
     assert set(_measured(tmp_path)) == set(keys) and _measured(tmp_path).count(keys[3]) == 1
@@ -188,7 +189,7 @@ def test_a_client_killed_mid_sweep_is_finished_by_the_rerun(tmp_path):
     assert 0 < len(first) < len(configs), "the sweep finished before it was killed: make it longer"
     assert ablate.main(args[4:]) == 0
     after = {n: os.stat(folder / n).st_mtime_ns for n in os.listdir(folder) if n.endswith(".json")}
-    assert sorted(after) == sorted(measure.config_key(ablate._measured(c)) + ".json" for c in configs)
+    assert sorted(after) == sorted(runs.config_key(ablate._measured(c)) + ".json" for c in configs)
     assert {n: after[n] for n in first} == first  # measured once: the rerun left them alone
 
 
@@ -245,10 +246,10 @@ def test_workers_that_would_share_a_card_or_cores_are_refused():
 
 def test_the_record_names_the_visible_card(monkeypatch):
     card = {"index": 3, "uuid": "GPU-8d1e-77"}
-    assert measure._visible(card, None)
-    assert measure._visible(card, "0,3") and not measure._visible(card, "0,1")
-    assert measure._visible(card, "GPU-8d1e") and not measure._visible(card, "GPU-9")
-    assert not measure._visible(card, "")
+    assert runs._visible(card, None)
+    assert runs._visible(card, "0,3") and not runs._visible(card, "0,1")
+    assert runs._visible(card, "GPU-8d1e") and not runs._visible(card, "GPU-9")
+    assert not runs._visible(card, "")
 
 
 def test_slurm_options_come_from_a_toml_file(tmp_path):

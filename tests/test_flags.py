@@ -89,7 +89,7 @@ def test_contact_sheet_bad_flags(capsys, argv, word):
 
 @pytest.mark.parametrize("warmup, frames", [(0, 5), (2, 0), (-1, -1)])
 def test_protocol_refuses_zero_frames(warmup, frames):
-    from harness.measure import Protocol
+    from harness.timing import Protocol
     with pytest.raises(ValueError, match="at least 1"):
         Protocol(warmup, frames)
 

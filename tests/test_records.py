@@ -9,7 +9,8 @@ import os
 
 import pytest
 
-from harness import measure
+from harness import runs
+from harness.timing import Protocol
 
 CONFIG = {"kind": "frames", "scene": "x", "variant": "gpu-ii", "backend": "llvm", "grid": 2, "width": 8,
           "height": 6, "spp": 1, "max_depth": 5}
@@ -19,13 +20,13 @@ GOOD = {"fps": 2.0, "wall_s": {"median": 0.5, "min": 0.5, "max": 0.5}}
 @pytest.fixture
 def store(tmp_path):
     notes = []
-    s = measure.RunStore(str(tmp_path), "test-platform", warn=notes.append)
+    s = runs.RunStore(str(tmp_path), "test-platform", warn=notes.append)
     s.notes = notes
     return s
 
 
 def _good_record(store):
-    store.save(CONFIG, GOOD, measure.Protocol(1, 1), 0.1)
+    store.save(CONFIG, GOOD, Protocol(1, 1), 0.1)
     with open(store.path(CONFIG)) as f:
         return json.load(f)
 
@@ -63,7 +64,7 @@ BAD = {
 
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_record_is_set_aside_and_measured_again(store, case):
-    store.save(CONFIG, GOOD, measure.Protocol(1, 1), 0.1)
+    store.save(CONFIG, GOOD, Protocol(1, 1), 0.1)
     text = BAD[case](store)
     with open(store.path(CONFIG), "w") as f:
         f.write(text)
@@ -72,8 +73,8 @@ def test_bad_record_is_set_aside_and_measured_again(store, case):
     assert open(store.path(CONFIG) + ".bad").read() == text  # kept, renamed
     assert store.records() == []
     calls = []
-    job = measure.Job(CONFIG, lambda c, p: calls.append(1) or GOOD, measure.Protocol(1, 1))
-    [rec] = measure.run_jobs([job], store, progress=False)
+    job = runs.Job(CONFIG, lambda c, p: calls.append(1) or GOOD, Protocol(1, 1))
+    [rec] = runs.run_jobs([job], store, progress=False)
     assert calls == [1] and rec["figures"] == GOOD and store.has(CONFIG)
 
 
@@ -88,7 +89,7 @@ def test_bad_records_never_overwrite_each_other(store):
 
 
 def test_records_skip_bad_files(store):
-    store.save(CONFIG, GOOD, measure.Protocol(1, 1), 0.1)
+    store.save(CONFIG, GOOD, Protocol(1, 1), 0.1)
     other = {**CONFIG, "grid": 3}
     with open(store.path(other), "w") as f:
         f.write("{")
@@ -98,17 +99,17 @@ def test_records_skip_bad_files(store):
 
 def test_nan_figures_are_a_failure_not_a_record(store):
     notes = []
-    job = measure.Job(CONFIG, lambda c, p: {**GOOD, "fps": float("nan")}, measure.Protocol(1, 1))
-    assert measure.run_jobs([job], store, progress=False, log=notes.append) == [None]
+    job = runs.Job(CONFIG, lambda c, p: {**GOOD, "fps": float("nan")}, Protocol(1, 1))
+    assert runs.run_jobs([job], store, progress=False, log=notes.append) == [None]
     assert not os.path.exists(store.path(CONFIG))
-    assert list(store.failures) == [measure.config_key(CONFIG)] and "NaN" in notes[0]
-    assert measure.report_failures("test", store) == 1
-    assert measure.report_failures("test", measure.RunStore(store.root, "test-platform")) == 0
+    assert list(store.failures) == [runs.config_key(CONFIG)] and "NaN" in notes[0]
+    assert runs.report_failures("test", store) == 1
+    assert runs.report_failures("test", runs.RunStore(store.root, "test-platform")) == 0
 
 
 def test_every_shipped_record_is_good():
-    for slug in measure.platforms():
-        for entry in os.listdir(os.path.join(measure.RUNS, slug)):
+    for slug in runs.platforms():
+        for entry in os.listdir(os.path.join(runs.RUNS, slug)):
             if entry.endswith(".json"):
-                with open(os.path.join(measure.RUNS, slug, entry)) as f:
-                    measure.check_record(json.load(f), entry[:-5])
+                with open(os.path.join(runs.RUNS, slug, entry)) as f:
+                    runs.check_record(json.load(f), entry[:-5])

@@ -178,12 +178,12 @@ def test_without_chromium_the_error_says_what_to_install(monkeypatch, tmp_path):
 
 
 def test_records_name_their_commit(monkeypatch):
-    from harness import measure
-    here = measure.commit.__wrapped__()
+    from harness import runs
+    here = runs.commit.__wrapped__()
     assert here and len(here.rstrip("+")) == 10  # this checkout is a git tree
-    monkeypatch.setattr(measure, "REPO", "/")  # a copy of the tree without .git, as on the GPU machine
+    monkeypatch.setattr(runs, "REPO", "/")  # a copy of the tree without .git, as on the GPU machine
     monkeypatch.setenv("GRIDRT_COMMIT", "0123456789")
-    assert measure.commit.__wrapped__() == "0123456789"
+    assert runs.commit.__wrapped__() == "0123456789"
     monkeypatch.delenv("GRIDRT_COMMIT")
-    assert measure.commit.__wrapped__() is None
-    assert "commit" in measure.platform_info()
+    assert runs.commit.__wrapped__() is None
+    assert "commit" in runs.platform_info()

@@ -13,7 +13,7 @@ import shutil
 
 import pytest
 
-from harness import measure, paper, tables
+from harness import paper, runs, tables
 from harness.tablefile import read_csv
 
 
@@ -32,7 +32,7 @@ def results(tmp_path_factory, backend):
 
 @pytest.fixture(scope="module")
 def tag(backend):
-    return f"{measure.platform_slug()}.{backend}"
+    return f"{runs.platform_slug()}.{backend}"
 
 
 def _csv(results, stem):
@@ -97,7 +97,7 @@ def test_ours_where_measured_and_blank_elsewhere(results, tag):
 
 
 def test_records_follow_the_protocol(results):
-    store = measure.RunStore(os.path.join(results, "runs"))
+    store = runs.RunStore(os.path.join(results, "runs"))
     frames = store.records("frames")
     assert len(frames) == 3  # two grids and auto
     for rec in frames:
@@ -108,7 +108,7 @@ def test_records_follow_the_protocol(results):
         assert f["frames"] == tables.PROFILES["tiny"].protocol.frames
         assert {"load_s", "grid_s", "upload_s"} <= set(f)
         assert {"cpu", "cores", "gpus", "drjit", "mitsuba"} <= set(rec["platform"])
-        assert rec["key"] == measure.config_key(rec["config"]) and rec["date"]
+        assert rec["key"] == runs.config_key(rec["config"]) and rec["date"]
     compares = {r["config"]["variant"]: r["figures"]["contenders"] for r in store.records("compare")}
     assert set(compares) == {"gpu+gpu-ml+gpu-ii", "gpu-ii+mitsuba+mitsuba-traced"}  # Table VIII; the race with Mitsuba
     race = compares["gpu-ii+mitsuba+mitsuba-traced"]
@@ -124,7 +124,7 @@ def _mtimes(folder):
 
 
 def test_second_run_measures_nothing(results, backend):
-    store = measure.RunStore(os.path.join(results, "runs"))
+    store = runs.RunStore(os.path.join(results, "runs"))
     before = _mtimes(store.folder)
     assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) == 0
     assert _mtimes(store.folder) == before
@@ -132,11 +132,11 @@ def test_second_run_measures_nothing(results, backend):
 
 def test_force_measures_again(results, backend, tmp_path, monkeypatch):
     shutil.copytree(results, tmp_path / "copy")
-    store = measure.RunStore(os.path.join(tmp_path / "copy", "runs"))
+    store = runs.RunStore(os.path.join(tmp_path / "copy", "runs"))
     calls = []
 
     figures = {"fps": 1.0, "wall_s": {"median": 1.0}, "ssim": 1.0, "contenders": {}, "hit_agree": 1.0,
-               "tri_agree": 1.0}  # what each kind's records need (measure.REQUIRED_FIGURES)
+               "tri_agree": 1.0}  # what each kind's records need (runs.REQUIRED_FIGURES)
 
     def fake(config, protocol):
         calls.append(config["kind"])
@@ -163,22 +163,22 @@ def test_cli_passes_force_and_scenes(monkeypatch, tmp_path):
 
 
 def test_run_jobs_stops_at_its_deadline(tmp_path):
-    store = measure.RunStore(str(tmp_path), "test-platform")
-    jobs = [measure.Job({"kind": "unit", "n": i}, lambda c, p: {"v": c["n"]}) for i in range(2)]
+    store = runs.RunStore(str(tmp_path), "test-platform")
+    jobs = [runs.Job({"kind": "unit", "n": i}, lambda c, p: {"v": c["n"]}) for i in range(2)]
     notes = []
-    assert measure.run_jobs(jobs, store, progress=False, deadline=0.0, log=notes.append) == [None, None]
+    assert runs.run_jobs(jobs, store, progress=False, deadline=0.0, log=notes.append) == [None, None]
     assert "2 configurations left" in notes[0]
 
 
 def test_run_jobs_skips_what_is_stored(tmp_path):
-    store = measure.RunStore(str(tmp_path), "test-platform")
+    store = runs.RunStore(str(tmp_path), "test-platform")
     calls = []
-    jobs = [measure.Job({"kind": "unit", "scene": "x", "n": i}, lambda c, p: calls.append(c["n"]) or {"v": c["n"]})
+    jobs = [runs.Job({"kind": "unit", "scene": "x", "n": i}, lambda c, p: calls.append(c["n"]) or {"v": c["n"]})
             for i in range(3)]
-    assert [r["figures"]["v"] for r in measure.run_jobs(jobs, store, progress=False)] == [0, 1, 2]
-    assert [r["figures"]["v"] for r in measure.run_jobs(jobs, store, progress=False)] == [0, 1, 2]
+    assert [r["figures"]["v"] for r in runs.run_jobs(jobs, store, progress=False)] == [0, 1, 2]
+    assert [r["figures"]["v"] for r in runs.run_jobs(jobs, store, progress=False)] == [0, 1, 2]
     assert calls == [0, 1, 2]
-    measure.run_jobs(jobs[:1], store, force=True, progress=False)
+    runs.run_jobs(jobs[:1], store, force=True, progress=False)
     assert calls == [0, 1, 2, 0]
 
 
@@ -192,7 +192,7 @@ def test_profile_default_covers_the_papers_sweeps():
 
 def test_a_bad_record_is_set_aside_and_measured_again(results, backend, tmp_path, capsys):
     shutil.copytree(results, tmp_path / "copy")
-    store = measure.RunStore(os.path.join(tmp_path / "copy", "runs"))
+    store = runs.RunStore(os.path.join(tmp_path / "copy", "runs"))
     victim = os.path.join(store.folder, sorted(n for n in os.listdir(store.folder) if n.startswith("frames__"))[0])
     text = open(victim).read()
     open(victim, "w").write(text[:len(text) // 2])  # truncated, as by a full disk
