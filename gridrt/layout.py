@@ -38,13 +38,18 @@ class Types:
 
     @staticmethod
     def of(m, precision: str) -> "Types":
-        if precision == "fp64":
-            return Types(m, m.Float64, m.Array3f64, m.Array4f64, m.Float64, m.Array4f64, m.Texture2f64)
-        if precision == "fp16":
-            return Types(m, m.Float, m.Array3f, m.Array4f, m.Float16, m.Array4f16, m.Texture2f16)
-        if precision == "fp32":
-            return Types(m, m.Float, m.Array3f, m.Array4f, m.Float, m.Array4f, m.Texture2f)
-        raise ValueError(f"unknown precision {precision!r}; choose fp16, fp32 or fp64")
+        if precision not in _PRECISION_TYPES:
+            raise ValueError(f"unknown precision {precision!r}; choose {', '.join(PRECISIONS)}")
+        return _PRECISION_TYPES[precision](m)
+
+
+# precision -> the Types of a backend module m; fp16 stores in half precision and computes in fp32
+_PRECISION_TYPES = {
+    "fp16": lambda m: Types(m, m.Float, m.Array3f, m.Array4f, m.Float16, m.Array4f16, m.Texture2f16),
+    "fp32": lambda m: Types(m, m.Float, m.Array3f, m.Array4f, m.Float, m.Array4f, m.Texture2f),
+    "fp64": lambda m: Types(m, m.Float64, m.Array3f64, m.Array4f64, m.Float64, m.Array4f64, m.Texture2f64),
+}
+PRECISIONS = tuple(_PRECISION_TYPES)
 
 
 @dataclass

@@ -19,9 +19,10 @@ import time
 
 import numpy as np
 
-from .scenes import find_scene, load
-
 from gridrt.intersectors import NAMES as INTERSECTORS
+from gridrt.layout import PRECISIONS
+
+from .scenes import find_scene, load
 
 DEFAULT_SCENE = "bunny"
 
@@ -98,7 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--intersector", type=_intersectors, default=list(INTERSECTORS),
                    help="comma-separated list or 'all' (default: all three)")
     p.add_argument("--backend", choices=("llvm", "cuda"), help="gridrt's backend (default: cuda when present)")
-    p.add_argument("--precision", choices=("fp32", "fp16", "fp64"), default="fp32")
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32")
     p.add_argument("--grid", type=_grid_arg, default="scene", help="'scene' (the file's), 'auto', N or NX,NY,NZ")
     p.add_argument("--repeats", type=flags.positive_int, default=5, help="timed repeats after one warm-up (default 5)")
     p.add_argument("--no-timing", action="store_true", help="only compare hits")

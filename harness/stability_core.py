@@ -12,11 +12,11 @@ import numpy as np
 
 import gridrt
 from gridrt.intersectors import NAMES as INTERSECTORS
+from gridrt.layout import PRECISIONS
 
 from .bruteforce import intersect_bruteforce
 from .timing import Protocol, time_calls
 
-PRECISIONS = ("fp16", "fp32", "fp64")
 ENGINES = tuple((i, p) for p in PRECISIONS for i in INTERSECTORS)
 REFERENCE = "float64 brute force"
 EDGE_EPS = 1e-4
