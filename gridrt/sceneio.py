@@ -218,6 +218,17 @@ def _setting(key: str, value):
     return int(value)
 
 
+def _file_settings(doc: _Toml, render: dict) -> dict:
+    """The file's [render] settings of ``_OVERRIDES``, checked, defaults filled in."""
+    out = {}
+    for key in _OVERRIDES:
+        try:
+            out[key] = _setting(key, render.get(key, _DEFAULTS[key]))
+        except ValueError as e:
+            raise doc.error(str(e), "render", key) from None
+    return out
+
+
 def _rotation(axis_angle: np.ndarray) -> np.ndarray:
     """(3,3) rotation by axis_angle[3] degrees about axis_angle[:3] (Rodrigues)."""
     axis, angle = axis_angle[:3] / np.linalg.norm(axis_angle[:3]), math.radians(axis_angle[3])
@@ -353,12 +364,8 @@ def load_scene(path: str | os.PathLike, **overrides) -> Scene:
     name = doc.string(data.get("name", file_stem(path)), "name")
 
     # -- render settings and camera ----------------------------------------------------------
-    settings = {}
+    settings = _file_settings(doc, render)
     for key in _OVERRIDES:
-        try:
-            settings[key] = _setting(key, render.get(key, _DEFAULTS[key]))
-        except ValueError as e:
-            raise doc.error(str(e), "render", key) from None
         if overrides.get(key) is not None:
             try:
                 settings[key] = _setting(key, overrides[key])
@@ -537,13 +544,7 @@ def read_settings(path: str | os.PathLike) -> SceneSettings:
     reading its meshes."""
     path = os.fspath(path)
     doc = _Toml(path)
-    render = doc.table(doc.data.get("render", {}), "render")
-    values = {}
-    for key in _OVERRIDES:
-        try:
-            values[key] = _setting(key, render.get(key, _DEFAULTS[key]))
-        except ValueError as e:
-            raise doc.error(str(e), "render", key) from None
+    values = _file_settings(doc, doc.table(doc.data.get("render", {}), "render"))
     if isinstance(values["grid"], tuple):
         values["grid"] = list(values["grid"])  # as the file writes it
     return SceneSettings(path=path, name=doc.string(doc.data.get("name", file_stem(path)), "name"), **values)
