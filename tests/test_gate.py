@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import gc
-import glob
 import os
 
 import numpy as np
@@ -23,11 +22,11 @@ import gridrt
 from gridrt import Renderer
 from gridrt.sceneio import load_scene
 from harness import gate
-from harness.scenes import size_at_width
+from harness.scenes import scene_paths, size_at_width
 from harness import mitsuba_ref as mr  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml")))
+SCENES = scene_paths()
 VARIANTS = tuple(getattr(getattr(gridrt, "variants", None), "NAMES", ()))
 WIDTH = 96
 BACKEND = os.environ.get("GRIDRT_GATE_BACKEND", "llvm")

@@ -12,8 +12,8 @@ import pytest
 import gridrt
 from gridrt.intersectors import NAMES as INTERSECTORS
 from harness.hits import hit_agreement
-from harness.scenes import find_scene
 from harness.rays import primary_rays, random_rays
+from harness.scenes import find_scene
 
 pytestmark = pytest.mark.slow
 
