@@ -45,8 +45,11 @@ from .scenes import scene_settings
 from .tablefile import Table, write_table
 from .timing import Protocol
 
-PRI = ("Pri_I", "Pri_II", "Pri_III", "Pri_IV", "Pri_V")
-BIG = ("Dragon", "Buddha", "Alexandra")
+PRI = tuple(r["scene"] for r in paper.table("III"))
+"""The primitive scenes (Table III), swept over Table VII's grid sizes."""
+BIG = tuple(s for c in paper.load()["tables"]["IX"]["columns"] if c.endswith("_grid")
+            for s in paper.scene_names() if s.lower() == c[:-len("_grid")])
+"""The scenes of Tables IX-XI, in Table IX's column order (Dragon, Buddha, Alexandra)."""
 XII_SCENES = tuple(r["scene"] for r in paper.table("XII"))
 PAPER_SCENES = tuple(paper.scene_names())
 VIII_VARIANTS = ("gpu", "gpu-ml", "gpu-ii")
