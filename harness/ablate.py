@@ -390,7 +390,7 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
     configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, base_grid,
     ref_spp, ref_depth, axis), the figures of ``measure_ablation`` (fps, x_base, ssim_ref, ...),
     and ``pareto``: whether it is on the (x_base, ssim_ref) front of the sweep. run:
-    ``measure.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
+    ``runs.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
     """
     configs = sweep_configs(scene, grids, variants, max_depths, spps, backend=backend, scale=scale, mode=mode,
                             width=width, height=height)

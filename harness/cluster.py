@@ -1,6 +1,6 @@
 """Sweeps on a Dask cluster: ``--cluster local | tcp://HOST:PORT | slurm`` for tables, ablate, validate.
 
-Without ``--cluster`` the harness measures in its own process (``measure.run_jobs``), as always.
+Without ``--cluster`` the harness measures in its own process (``runs.run_jobs``), as always.
 With it, every configuration is one Dask task run on a worker, and the client (the harness
 command) keeps the store:
 
@@ -16,7 +16,7 @@ command) keeps the store:
 
 Every worker runs one task at a time (one thread), so a configuration holds its card alone while
 it times; the task calls the very function the serial sweep calls (same protocol, same
-figures) and returns, with the figures, the platform of its worker (``measure.platform_info``
+figures) and returns, with the figures, the platform of its worker (``runs.platform_info``
 there: its card, its cores). All workers must be of one platform: the store's folder is named
 after it.
 
@@ -324,7 +324,7 @@ class Session:
 
     def run_jobs(self, jobs: list[Job], store: RunStore, force: bool = False, desc: str = "measure",
                  progress: bool = True, log=None, deadline: float | None = None) -> list[dict]:
-        """``measure.run_jobs`` on the cluster: the same jobs skipped, the same records, written here."""
+        """``runs.run_jobs`` on the cluster: the same jobs skipped, the same records, written here."""
         if store.slug != self.slug:
             raise ClusterError(f"the store is for {store.slug}, the workers are {self.slug}")
         todo, seen = [], set()

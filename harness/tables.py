@@ -220,7 +220,7 @@ def measure_all(p: Profile, backend: str, store: RunStore, force: bool = False, 
     """Run every job of the profile not yet measured (all with ``force``); returns how many ran.
 
     deadline: a ``time.monotonic()`` after which no new configuration starts (a later run goes on).
-    run: ``measure.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
+    run: ``runs.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
     """
     ran = 0
     phases = [("grid sweeps", lambda: sweep_jobs(p, backend)),

@@ -163,8 +163,8 @@ def test_a_client_killed_mid_sweep_is_finished_by_the_rerun(tmp_path):
     deadline = time.monotonic() + 240
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            runs = results / "runs"
-            folders = [runs / d for d in os.listdir(runs)] if runs.is_dir() else []
+            runs_dir = results / "runs"
+            folders = [runs_dir / d for d in os.listdir(runs_dir)] if runs_dir.is_dir() else []
             if folders and any(n.endswith(".json") for n in os.listdir(folders[0])):
                 folder = folders[0]
                 break
@@ -203,12 +203,12 @@ def test_local_workers_get_cores_or_cards_of_their_own(monkeypatch):
     with pytest.raises(cluster.ClusterError, match="cores of its own"):
         cluster.local_worker_env("llvm", len(cores) + 1)
     cards = [{"name": "GPU", "driver": "1", "memory": "1", "index": i, "uuid": f"GPU-{i}aa"} for i in range(3)]
-    monkeypatch.setattr(measure, "_gpus", lambda: cards)
+    monkeypatch.setattr(runs, "_gpus", lambda: cards)
     assert cluster.local_worker_env("cuda", None) == [{"CUDA_VISIBLE_DEVICES": f"GPU-{i}aa"} for i in range(3)]
     assert len(cluster.local_worker_env("cuda", 2)) == 2
     with pytest.raises(cluster.ClusterError, match="a card of its own"):
         cluster.local_worker_env("cuda", 4)
-    monkeypatch.setattr(measure, "_gpus", lambda: [])
+    monkeypatch.setattr(runs, "_gpus", lambda: [])
     with pytest.raises(cluster.ClusterError, match="no GPU"):
         cluster.local_worker_env("cuda", None)
 
