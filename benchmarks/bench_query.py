@@ -46,10 +46,10 @@ def bench_scene(name, width, height, backend, protocol, log=print) -> dict:
     import drjit as dr
 
     import gridrt
-    from gridrt.sceneio import load_scene
-    from harness.measure import time_interleaved
+    from harness.scenes import load
+    from harness.timing import time_interleaved
 
-    scene = load_scene(os.path.join(ROOT, "scenes", f"{name}.toml"))
+    scene = load(name)
     cam = dataclasses.replace(scene.camera, width=width, height=height)
     o, d = cam.primary_rays()
     queries = {i: gridrt.HitQuery(scene, i, grid=scene.grid, backend=backend) for i in CONTENDERS}
@@ -78,7 +78,8 @@ def main(argv=None) -> int:
     import json
 
     import gridrt
-    from harness.measure import Protocol, platform_name
+    from harness.runs import platform_name
+    from harness.timing import Protocol
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", nargs="+", default=["Bunny", "Dragon", "Buddha"])
