@@ -7,7 +7,7 @@ __all__ = ["BackendError", "Camera", "Light", "Material", "Scene", "SceneError"]
 from .query import HitQuery, Hits, intersect
 from .render import Renderer
 from .sceneio import load_scene, read_mesh, read_mtl, read_obj
-from . import trimesh, variants
+from . import structures, trimesh, variants
 
-__all__ += ["HitQuery", "Hits", "intersect", "load_scene", "read_mesh", "read_mtl", "read_obj", "Renderer", "trimesh",
-            "variants"]
+__all__ += ["HitQuery", "Hits", "intersect", "load_scene", "read_mesh", "read_mtl", "read_obj", "Renderer", "structures",
+            "trimesh", "variants"]

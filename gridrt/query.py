@@ -129,15 +129,16 @@ class HitQuery:
     ``gridrt.intersectors.NAMES`` (default ``watertight``); grid: a grid spec; backend: 'llvm' |
     'cuda' | None; precision: 'fp16' | 'fp32' | 'fp64'; storage: a name of
     ``gridrt.layout.STORAGES``; skip_empty: see ``Traverser``; freeze: replay a recorded kernel
-    on calls with the same ray count, mode and options (False: trace every call).
+    on calls with the same ray count, mode and options (False: trace every call); structure: a
+    name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; 'auto' fits every one).
     """
 
     def __init__(self, scene_or_vf, intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32",
-                 storage="gather", skip_empty=None, freeze=True):
-        from .grid import build_grid
+                 storage="gather", skip_empty=None, freeze=True, structure="uniform"):
+        from . import structures
         from .layout import STORAGES, Types
         from .scene import Material
-        from .traverse import TESTS_PER_ITERATION, GridConstants, Traverser
+        from .traverse import TESTS_PER_ITERATION
 
         v, f, scene = _geometry(scene_or_vf)
         isect.get(intersector)
@@ -148,7 +149,8 @@ class HitQuery:
         self.types = Types.of(self.m, precision)
         self.precision = precision
         self.intersector = intersector
-        self.grid = build_grid(v, f, grid)
+        self.structure = structures.get(structure)
+        self.grid = self.structure.build(v, f, grid, 2**31)
         if scene is None:
             # Storage wants materials; a plain triangle soup is opaque.
             from .scene import Camera
@@ -157,9 +159,10 @@ class HitQuery:
         self.storage = STORAGES[storage](scene, self.grid, self.types)
         self.skip_empty = skip_empty
         self._per_iteration = TESTS_PER_ITERATION[self.backend]
-        self._opaque_grid = GridConstants.opaque(self.grid, self.types)
-        self.traverser = Traverser(self.storage, GridConstants.of(self.grid, self.types, self._opaque_grid),
-                                   intersector, skip_empty, self._per_iteration)
+        self.accel = self.structure.device(self.grid, self.types)
+        self._opaque_grid = self.structure.opaque(self.grid, self.types)
+        self.traverser = self.structure.traverser(self.storage, self.accel, self.grid, self.types, self._opaque_grid,
+                                                  intersector, skip_empty, self._per_iteration)
         # As frames: CUDA hardware textures freeze unless GRIDRT_FREEZE_CUDA_TEXTURES=0 (gridrt.render).
         from .render import FREEZE_CUDA_TEXTURES
         self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not (self.backend == "cuda" and storage == "texture"))
@@ -259,6 +262,7 @@ class HitQuery:
             out = self._empty(mode, max_hits, normals, points)
         else:
             inputs = {"o": o, "d": d, "tmin": lo, "tmax": hi, "storage": self.storage, "grid": self._opaque_grid,
+                      "accel": self.accel,
                       "n": n, "mode": mode, "max_hits": max_hits, "normals": normals, "points": points}
             out = self._call(inputs)
         return Hits(**{k: arrays.outgoing(v, src) if v is not None else None for k, v in out.items()})
@@ -284,12 +288,12 @@ class HitQuery:
         """The whole query as one function of its inputs (what ``dr.freeze`` records): the rays, the
         bounds, the storage (a Dr.Jit PyTree) and the grid's device constants, and as Python values
         the ray count, mode and options (a change of which records anew)."""
-        from .traverse import INVALID, GridConstants, Traverser
+        from .traverse import INVALID
         t, m = self.types, self.m
         F, I = t.Float, m.Int32
         storage = inputs["storage"]
-        tr = Traverser(storage, GridConstants.of(self.grid, t, inputs["grid"]), self.intersector, self.skip_empty,
-                       self._per_iteration)
+        tr = self.structure.traverser(storage, inputs["accel"], self.grid, t, inputs["grid"], self.intersector,
+                                      self.skip_empty, self._per_iteration)
         O, D = self._vec3(inputs["o"]), self._vec3(inputs["d"])
         tmin, tmax = inputs["tmin"], inputs["tmax"]
         ok = ~(dr.isnan(tmin) | dr.isnan(tmax))
@@ -370,8 +374,9 @@ def _shape(a):
 
 def intersect(scene_or_vf, origins, directions, tmin=0.0, tmax=np.inf, mode="first", max_hits=16,
               intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32", normals=False,
-              points=False, max_bytes=None) -> Hits:
-    """Trace rays against a scene (or a (vertices (V,3), faces (F,3)) pair) through a uniform grid.
+              points=False, max_bytes=None, structure="uniform") -> Hits:
+    """Trace rays against a scene (or a (vertices (V,3), faces (F,3)) pair) through an acceleration
+    structure: the uniform grid (``grid``: its spec), or another of ``gridrt.structures.NAMES``.
 
     origins, directions: (R, 3) arrays (numpy, Dr.Jit, or any ``__dlpack__`` /
     ``__cuda_array_interface__`` array on the backend's device); the hits come back in the same
@@ -384,5 +389,5 @@ def intersect(scene_or_vf, origins, directions, tmin=0.0, tmax=np.inf, mode="fir
     budget of the results (default ``gridrt.memory.budget``); a larger need is a ``QueryMemoryError``.
     Build the grid once with ``HitQuery`` when tracing the same geometry repeatedly.
     """
-    return HitQuery(scene_or_vf, intersector, grid, backend, precision).run(
+    return HitQuery(scene_or_vf, intersector, grid, backend, precision, structure=structure).run(
         origins, directions, tmin, tmax, mode, max_hits, normals, points, max_bytes)

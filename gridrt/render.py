@@ -9,12 +9,12 @@ import drjit as dr
 import numpy as np
 
 from . import backend as _backend
+from . import structures as _structures
 from . import variants as _variants
-from .grid import build_grid
 from .layout import STORAGES, Storage, Types
 from .memory import check_frame
 from .scene import Scene
-from .traverse import INVALID, TESTS_PER_ITERATION, GridConstants, Traverser
+from .traverse import INVALID, TESTS_PER_ITERATION
 from .whitted import Shader
 
 FREEZE_CUDA_TEXTURES = os.environ.get("GRIDRT_FREEZE_CUDA_TEXTURES", "1") != "0"
@@ -31,12 +31,13 @@ class FrameInputs:
     """Everything a frame reads from device memory: what a frozen frame records as its inputs.
 
     storage: the scene and grid (``gridrt.layout.Storage``); opaque: None for variants that bake
-    camera, grid and lights into the kernel as literals, else their device copies (RT(GPU)).
+    camera, grid and lights into the kernel as literals, else their device copies (RT(GPU));
+    accel: the acceleration structure's own arrays beside the storage (``Structure.device``).
     """
-    DRJIT_STRUCT = {"storage": object, "opaque": object}
+    DRJIT_STRUCT = {"storage": object, "opaque": object, "accel": object}
 
-    def __init__(self, storage: Storage | None = None, opaque: dict | None = None):
-        self.storage, self.opaque = storage, opaque
+    def __init__(self, storage: Storage | None = None, opaque: dict | None = None, accel=None):
+        self.storage, self.opaque, self.accel = storage, opaque, accel
 
 COMPACT_BY_BACKEND = {"llvm": False, "cuda": False}
 """Whether frames trace the ray list as a compacted wavefront (``Shader._trace_compacted``)."""
@@ -50,7 +51,9 @@ class Renderer:
     the scene's; general: compile every effect even where the scene does not use it; skip_empty:
     jump over blocks of empty cells (False: the paper's plain 3D-DDA, the same image; None: the
     backend's default, ``gridrt.traverse.SKIP_EMPTY_BY_BACKEND``); compact: trace the ray list as a
-    wavefront of compacted shadow and secondary rays (the same image; None: ``COMPACT_BY_BACKEND``).
+    wavefront of compacted shadow and secondary rays (the same image; None: ``COMPACT_BY_BACKEND``);
+    structure: a name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; the scene's grid is
+    the uniform grid's).
 
     ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
     frame's wall and kernel seconds, and (after ``count_rays()``, or any ray-tree frame) the rays
@@ -58,7 +61,7 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
-                 spp=None, freeze=True, skip_empty=None, compact=None):
+                 spp=None, freeze=True, skip_empty=None, compact=None, structure="uniform"):
         if not isinstance(scene, Scene):
             raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -81,9 +84,12 @@ class Renderer:
         self.types = Types.of(m, self.variant.precision)
         self.memory = check_frame(scene, scene.grid if grid is None else grid, self.spp, self.variant, self.backend)
         t0 = time.perf_counter()
-        self.grid = build_grid(scene.vertices, scene.faces, scene.grid if grid is None else grid)
+        self.structure = _structures.get(structure)
+        spec = self.structure.scene_spec(scene.grid) if grid is None else grid
+        self.grid = self.structure.build(scene.vertices, scene.faces, spec, 2**31)
         t1 = time.perf_counter()
         self.storage = STORAGES[self.variant.storage](scene, self.grid, self.types)
+        accel = self.structure.device(self.grid, self.types)
         self.general = general
         self.skip_empty = skip_empty
         # Fixed now: frames that are traced anew (CUDA textures) must keep what the first one had.
@@ -96,14 +102,15 @@ class Renderer:
             c = self._camera_values()
             cam = {k: dr.opaque(V, c[k]) for k in ("eye", "right", "up", "forward")}
             cam["inv_size"] = [dr.opaque(F, x) for x in c["inv_size"]]
-            opaque = {"grid": GridConstants.opaque(self.grid, self.types),
+            opaque = {"grid": self.structure.opaque(self.grid, self.types),
                       "shade": Shader.opaque(scene, self.types), "camera": cam}
-        self._inputs = FrameInputs(self.storage, opaque)
+        self._inputs = FrameInputs(self.storage, opaque, accel)
         dr.eval()
         dr.sync_thread()
         t2 = time.perf_counter()
         self.stats = {"grid_seconds": t1 - t0, "upload_seconds": t2 - t1, "grid": self.grid.stats.as_dict(),
-                      "device_bytes": int(self.storage.bytes), "variant": self.variant.name,
+                      "device_bytes": int(self.storage.bytes) + _structures.device_bytes(accel),
+                      "variant": self.variant.name, "structure": self.structure.name,
                       "backend": self.backend, "features": Shader.compiled_features(scene, general)}
         hw_textures = self.backend == "cuda" and self.variant.storage == "texture"
         self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not hw_textures)
@@ -123,9 +130,9 @@ class Renderer:
         """
         inputs = self._inputs if inputs is None else inputs
         opaque = inputs.opaque
-        constants = GridConstants.of(self.grid, self.types, opaque and opaque["grid"])
-        traverser = Traverser(inputs.storage, constants, self.variant.intersector, self.skip_empty,
-                              self._per_iteration)
+        traverser = self.structure.traverser(inputs.storage, inputs.accel, self.grid, self.types,
+                                             opaque and opaque["grid"], self.variant.intersector, self.skip_empty,
+                                             self._per_iteration)
         return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general, compact=self.compact)
 
     def _camera_values(self) -> dict:

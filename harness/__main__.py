@@ -12,6 +12,7 @@ COMMANDS = {
     "bench": "harness.bench",          # speed against Mitsuba on identical work
     "backends": "harness.backends",    # CUDA images against LLVM images of the same variant
     "report": "harness.report",        # one static HTML page of the stored results
+    "structures": "harness.structures",  # acceleration structures side by side, with Mitsuba
 }
 
 

@@ -1,7 +1,8 @@
 """`python -m harness ablate`: sweeps of one knob at a time, and the speed-accuracy trade they span.
 
     python -m harness ablate [--scene Pri_V Dragon Bunny] [--grid 23 46 92 auto] [--variant gpu fp16 ...]
-                             [--max-depth 0 1 5] [--spp 1 2 4] [--mode axes|grid] [--scale 4]
+                             [--max-depth 0 1 5] [--spp 1 2 4] [--structure uniform kdtree]
+                             [--mode axes|grid] [--scale 4]
                              [--backend llvm|cuda] [--force] [--results DIR]
 
     >>> rows = sweep("Pri_V", grids=[1, 2, 4], variants=["gpu-ii", "fp16", "fp64"], max_depths=[1, 5], spps=[1, 2])
@@ -9,7 +10,9 @@
 
 The knobs: grid size, memory variant (gpu: gathers and opaque constants; gpu-ml: textures and
 literals), intersector (gpu-ml: classic; gpu-ii: Möller-Trumbore; watertight), precision (fp16
-storage, fp32, fp64: the variants of those names), max_depth and spp. ``mode='axes'`` varies one
+storage, fp32, fp64: the variants of those names), max_depth, spp and the acceleration structure
+(``gridrt.structures``: the uniform grid of the baseline, or another built with its own 'auto'
+spec; the structure changes the speed, not the image). ``mode='axes'`` varies one
 knob at a time around the baseline (gpu-ii, grid 'auto', the scene's max_depth, spp 1);
 ``mode='grid'`` measures every combination.
 
@@ -114,7 +117,7 @@ def default_grids(scene: str) -> list:
 
 
 def configurations(scene: str, grids, variants, max_depths, spps, backend: str, width: int, height: int,
-                   mode: str = "axes") -> tuple[list[dict], dict]:
+                   mode: str = "axes", structures=("uniform",)) -> tuple[list[dict], dict]:
     """(the sweep's configurations with an 'axis' label each, the reference configuration).
 
     The baseline is gpu-ii at grid 'auto', the scene's max_depth, spp 1; the reference the fp64
@@ -126,23 +129,27 @@ def configurations(scene: str, grids, variants, max_depths, spps, backend: str, 
     ref_depth = max(list(max_depths) + [base["max_depth"]])
     ref_spp = max(list(spps) + [base["spp"]])
 
-    def cfg(grid, variant, depth, spp):
+    def cfg(grid, variant, depth, spp, structure="uniform"):
+        if structure != "uniform":
+            grid = "auto"   # a grid size is the uniform grid's
         c = frames_config(scene, variant, backend, grid=grid, width=width, height=height, spp=spp, max_depth=depth,
                           kind="ablate")
         c.update(base_grid=base["grid"], ref_spp=ref_spp, ref_depth=ref_depth)
+        if structure != "uniform":   # uniform configurations keep the keys they were stored under
+            c["structure"] = structure
         return c
 
     out, seen = [], set()
 
     def add(c, axis):
-        key = (grid_label(c["grid"]), c["variant"], c["max_depth"], c["spp"])
+        key = (grid_label(c["grid"]), c["variant"], c["max_depth"], c["spp"], structure_of(c))
         if key not in seen:
             seen.add(key)
             out.append((c, axis))
 
     if mode == "grid":
-        for g, v, d, n in itertools.product(grids, variants, max_depths, spps):
-            add(cfg(g, v, d, n), "grid")
+        for g, v, d, n, st in itertools.product(grids, variants, max_depths, spps, structures):
+            add(cfg(g, v, d, n, st), "grid")
     elif mode == "axes":
         add(cfg(base["grid"], base["variant"], base["max_depth"], base["spp"]), "base")
         for g in grids:
@@ -153,6 +160,8 @@ def configurations(scene: str, grids, variants, max_depths, spps, backend: str, 
             add(cfg(base["grid"], base["variant"], d, base["spp"]), "max_depth")
         for n in spps:
             add(cfg(base["grid"], base["variant"], base["max_depth"], n), "spp")
+        for st in structures:
+            add(cfg(base["grid"], base["variant"], base["max_depth"], base["spp"], st), "structure")
     else:
         raise ValueError(f"mode must be 'axes' or 'grid', got {mode!r}")
     ref = cfg(base["grid"], REFERENCE_VARIANT, ref_depth, ref_spp)
@@ -161,6 +170,11 @@ def configurations(scene: str, grids, variants, max_depths, spps, backend: str, 
     for c, axis in out:
         configs.append(dict(c, axis=axis))
     return configs, ref
+
+
+def structure_of(c: dict) -> str:
+    """The acceleration structure of a configuration (uniform where it names none)."""
+    return c.get("structure", "uniform")
 
 
 def _measured(c: dict) -> dict:
@@ -260,29 +274,31 @@ def shadow_tests(scene, query, hits, directions, precision: str) -> dict:
     return out
 
 
-def _hit_query(scene, variant: str, grid, backend: str):
+def _hit_query(scene, variant: str, grid, backend: str, structure: str = "uniform"):
     from gridrt import HitQuery, variants
     v = variants.get(variant)
     return HitQuery(scene, intersector=v.intersector, grid=grid, backend=backend, precision=v.precision,
-                    storage=v.storage)
+                    storage=v.storage, structure=structure)
 
 
-def _shadows(config: dict, variant: str, grid) -> tuple:
-    """(hits, shadow_tests) of a variant at a grid on the configuration's primary rays (cached)."""
+def _shadows(config: dict, variant: str, grid, structure: str = "uniform") -> tuple:
+    """(hits, shadow_tests) of a variant at a grid (of a structure) on the configuration's primary
+    rays (cached)."""
     def make():
         from gridrt import variants
         scene, o, d = _primary(config)
-        q = _hit_query(scene, variant, grid, config["backend"])
+        q = _hit_query(scene, variant, grid, config["backend"], structure)
         hits = q.run(o, d)
         return hits, shadow_tests(scene, q, hits, d, variants.get(variant).precision)
-    return _cached(("shadows", config["scene"], config["width"], config["height"], variant, grid_label(grid)), make)
+    return _cached(("shadows", config["scene"], config["width"], config["height"], variant, grid_label(grid),
+                    structure), make)
 
 
 def hit_figures(config: dict, ref: dict) -> dict:
     """hit_disagree, tri_disagree (against Embree), acne, acne_no_offset, shadow_mismatch (see the
     module's docstring) of a configuration's variant and grid."""
     from .hits import hit_agreement
-    hits, sh = _shadows(config, config["variant"], config["grid"])
+    hits, sh = _shadows(config, config["variant"], config["grid"], structure_of(config))
     rhits, rsh = _shadows(config, ref["variant"], ref["grid"])
     agree = hit_agreement(hits, _embree_hits(config))
     facing_px = sh["facing"].any(axis=1)
@@ -296,9 +312,11 @@ def hit_figures(config: dict, ref: dict) -> dict:
 
 
 def baseline_of(config: dict) -> dict:
-    """The baseline configuration a configuration is timed against."""
-    return dict(config, variant=BASE_VARIANT, grid=config["base_grid"], spp=1,
+    """The baseline configuration a configuration is timed against (on the uniform grid)."""
+    base = dict(config, variant=BASE_VARIANT, grid=config["base_grid"], spp=1,
                 max_depth=scene_settings(config["scene"])["max_depth"])
+    base.pop("structure", None)
+    return base
 
 
 def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.ndarray]:
@@ -311,7 +329,8 @@ def time_against_baseline(config: dict, protocol: Protocol) -> tuple[dict, np.nd
     (``measure.image_digest``).
     """
     base = baseline_of(config)
-    same = all(grid_label(config[k]) == grid_label(base[k]) for k in ("variant", "grid", "spp", "max_depth"))
+    same = all(grid_label(config[k]) == grid_label(base[k]) for k in ("variant", "grid", "spp", "max_depth")) \
+        and structure_of(config) == structure_of(base)
     _, load_s = configured_scene(config)
     r, frame, last = gridrt_renderer(config)
     renders = {"config": frame}
@@ -348,7 +367,7 @@ def measure_ablation(config: dict, protocol: Protocol) -> dict:
     ref.update(variant=REFERENCE_VARIANT, grid=config["base_grid"], spp=config["ref_spp"],
                max_depth=config["ref_depth"])
     is_ref = all(config[k] == ref[k] for k in ("variant", "spp", "max_depth")) and \
-        grid_label(config["grid"]) == grid_label(ref["grid"])
+        grid_label(config["grid"]) == grid_label(ref["grid"]) and structure_of(config) == "uniform"
     rimg = img if is_ref else reference_image(ref)
     figs.update(ssim_ref=ssim(img, rimg), psnr_ref=psnr_srgb(img, rimg), psnr_linear_ref=psnr_linear(img, rimg))
     try:
@@ -374,26 +393,28 @@ def _row(config: dict, record: dict | None) -> dict:
     row.update({k: v for k, v in f.items() if not isinstance(v, dict)})
     row["wall_ms"] = f["wall_s"]["median"] * 1e3
     row["kernel_ms"] = f["kernel_s"]["median"] * 1e3 if f.get("kernel_s") else None
-    row["grid_resolution"] = "x".join(map(str, f["grid"]["resolution"]))
+    g = f["grid"]   # the structure's stats: a grid's resolution, or a tree's node count
+    row["grid_resolution"] = "x".join(map(str, g["resolution"])) if "resolution" in g else f"{g['nodes']} nodes"
     return row
 
 
 def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, backend: str | None = None,
           scale: int = 2, protocol: Protocol = Protocol(2, 5), mode: str = "axes", store: RunStore | None = None,
           force: bool = False, progress: bool = True, log=print, width: int | None = None,
-          height: int | None = None, run=run_jobs) -> list[dict]:
+          height: int | None = None, run=run_jobs, structures=None) -> list[dict]:
     """Measure an ablation sweep of one scene; one row (dict) per configuration.
 
     scene: a name of scenes/ (or a path to its .toml). grids, variants, max_depths, spps: the
     values of each knob (None: ``default_grids``, ``ABLATION_VARIANTS``, ``DEPTHS``, ``SPPS``). Images at
     1/scale of the scene's size unless width and height are given. Each row holds the
     configuration (kind, scene, variant, backend, grid, width, height, spp, max_depth, base_grid,
-    ref_spp, ref_depth, axis), the figures of ``measure_ablation`` (fps, x_base, ssim_ref, ...),
+    ref_spp, ref_depth, axis, and structure where not uniform; structures: None for the uniform grid
+    alone), the figures of ``measure_ablation`` (fps, x_base, ssim_ref, ...),
     and ``pareto``: whether it is on the (x_base, ssim_ref) front of the sweep. run:
     ``runs.run_jobs`` (in this process) or a cluster ``Session.run_jobs``.
     """
     configs = sweep_configs(scene, grids, variants, max_depths, spps, backend=backend, scale=scale, mode=mode,
-                            width=width, height=height)
+                            width=width, height=height, structures=structures)
     records = run(sweep_jobs(configs, protocol), store or RunStore(), force=force, desc=f"ablate {scene}",
                   progress=progress, log=log)
     return sweep_rows(configs, records)
@@ -401,7 +422,7 @@ def sweep(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, 
 
 def sweep_configs(scene: str, grids=None, variants=None, max_depths=None, spps=None, *, backend: str | None = None,
                   scale: int = 2, mode: str = "axes", width: int | None = None,
-                  height: int | None = None) -> list[dict]:
+                  height: int | None = None, structures=None) -> list[dict]:
     """The configurations of ``sweep`` (its arguments, the same defaults), each with its 'axis'."""
     from gridrt import backend as gbackend
     backend = gbackend.resolve(backend)
@@ -410,7 +431,7 @@ def sweep_configs(scene: str, grids=None, variants=None, max_depths=None, spps=N
     variants = variants or (ABLATION_VARIANTS + ("cpu-ii",) if backend == "llvm" else ABLATION_VARIANTS)
     return configurations(scene, list(grids or default_grids(scene)), list(variants),
                           list(max_depths if max_depths is not None else DEPTHS),
-                          list(spps or SPPS), backend, width, height, mode)[0]
+                          list(spps or SPPS), backend, width, height, mode, tuple(structures or ("uniform",)))[0]
 
 
 def sweep_jobs(configs: list[dict], protocol: Protocol) -> list[Job]:
@@ -431,7 +452,7 @@ def sweep_rows(configs: list[dict], records: list[dict | None]) -> list[dict]:
 # ---------------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------------
-COLUMNS = ["axis", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "x_base", "fps_mitsuba",
+COLUMNS = ["axis", "structure", "variant", "grid", "grid_resolution", "max_depth", "spp", "fps", "x_base", "fps_mitsuba",
            "x_mitsuba", "fps_mitsuba_traced", "wall_ms", "kernel_ms",
            "ssim_ref", "psnr_ref", "ssim_mitsuba", "psnr_mitsuba", "hit_disagree", "tri_disagree", "acne",
            "acne_no_offset", "shadow_mismatch", "pareto"]
@@ -448,6 +469,8 @@ def short_label(r: dict) -> str:
         parts.append(f"d{r['max_depth']}")
     if r["spp"] != 1:
         parts.append(f"spp{r['spp']}")
+    if structure_of(r) != "uniform":
+        parts.append(structure_of(r))
     return " ".join(parts) or BASE_VARIANT
 
 
@@ -457,7 +480,8 @@ def write_outputs(scene: str, rows: list[dict], folder: str, plat: str, tag: str
     from .tablefile import Table, write_table
     r0 = rows[0]
     table = Table(f"{scene}.{tag}", f"Ablation of {scene} — {plat} ({r0['backend']})", COLUMNS,
-                  [[r.get(c) if c != "grid" else grid_label(r["grid"]) for c in COLUMNS] for r in rows],
+                  [[grid_label(r["grid"]) if c == "grid" else structure_of(r) if c == "structure" else r.get(c)
+                    for c in COLUMNS] for r in rows],
                   [f"{r0['width']}x{r0['height']} pixels; baseline: {BASE_VARIANT}, grid {r0['base_grid']}, spp 1, "
                    f"the scene's max_depth; reference: {REFERENCE_VARIANT}, spp {r0['ref_spp']} "
                    f"({r0['ref_spp']} x {r0['ref_spp']} samples per pixel), max_depth {r0['ref_depth']}, the "
@@ -518,7 +542,7 @@ def _grid_arg(text: str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from gridrt import variants
+    from gridrt import structures, variants
     ap = flags.Parser(prog="python -m harness ablate", description=__doc__.split("\n")[0])
     ap.add_argument("--scene", nargs="+", type=flags.scene, default=list(DEFAULT_SCENES))
     ap.add_argument("--grid", nargs="+", type=_grid_arg, help="grid sizes n or 'auto' (default: per scene, "
@@ -527,6 +551,8 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"default: {' '.join(ABLATION_VARIANTS)} (and cpu-ii on LLVM)")
     ap.add_argument("--max-depth", nargs="+", type=flags.count, help=f"default: {' '.join(map(str, DEPTHS))}")
     ap.add_argument("--spp", nargs="+", type=flags.positive_int, help=f"samples per pixel axis (default: {' '.join(map(str, SPPS))})")
+    ap.add_argument("--structure", nargs="+", choices=structures.NAMES, default=["uniform"],
+                    help="acceleration structures (default: uniform; others build with their 'auto' spec)")
     ap.add_argument("--mode", choices=("axes", "grid"), default="axes",
                     help="axes: one knob at a time around the baseline; grid: every combination")
     ap.add_argument("--scale", type=flags.positive_int, default=2,
@@ -555,7 +581,8 @@ def main(argv=None) -> int:
         tag = f"{store.slug}.{backend}"
         plat = platform_name(info)
         plans = {scene: sweep_configs(scene, args.grid, args.variant, args.max_depth, args.spp, backend=backend,
-                                      scale=args.scale, mode=args.mode) for scene in args.scene}
+                                      scale=args.scale, mode=args.mode, structures=args.structure)
+                 for scene in args.scene}
         # every scene's configurations in one sweep, so that a cluster has them all to spread
         jobs = [j for configs in plans.values() for j in sweep_jobs(configs, Protocol(args.warmup, args.frames))]
         run = session.run_jobs if session else run_jobs

@@ -80,7 +80,8 @@ def gridrt_renderer(config: dict, variant: str | None = None):
     scene, _ = configured_scene(config)
     variant = variant or config["variant"]
     backend = variants.get(variant).backend or config["backend"]
-    r = Renderer(scene, variant, backend=backend, grid=config["grid"], spp=config["spp"])
+    r = Renderer(scene, variant, backend=backend, grid=config["grid"], spp=config["spp"],
+                 structure=config.get("structure", "uniform"))
     last = {}
 
     def frame():

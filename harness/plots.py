@@ -97,3 +97,31 @@ def speed_accuracy(points: list[dict], front: list[int], path: str, title: str, 
         ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def fps_vs_build(points: dict[str, list[tuple[str, float, float]]], path: str, title: str) -> str:
+    """Whitted fps against build milliseconds (both log), one colour per structure, each point named
+    by its scene and each scene's structures joined by a thin line.
+
+    points: structure -> [(scene, build ms, fps), ...].
+    """
+    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    cmap = plt.get_cmap("tab10")
+    by_scene: dict[str, list[tuple[float, float]]] = {}
+    for gi, (name, pts) in enumerate(points.items()):
+        ax.scatter([p[1] for p in pts], [p[2] for p in pts], s=24, color=cmap(gi % 10), label=name, zorder=3)
+        for scene, x, y in pts:
+            ax.annotate(scene, (x, y), fontsize=5, xytext=(3, 2), textcoords="offset points")
+            by_scene.setdefault(scene, []).append((x, y))
+    for pts in by_scene.values():
+        pts.sort()
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="grey", linewidth=0.5, zorder=1)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("build ms")
+    ax.set_ylabel("Whitted fps")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return _save(fig, path)

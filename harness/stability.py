@@ -35,6 +35,7 @@ import time
 
 import numpy as np
 
+from gridrt import structures
 from gridrt.intersectors import NAMES as INTERSECTORS
 
 from .stability_core import ENGINES, REFERENCE, CaseTable, Tracer, engine_label
@@ -189,11 +190,16 @@ def main(argv=None) -> int:
                    help="multiply every case's ray count (and image size) by this factor (default 1)")
     p.add_argument("--repeats", type=flags.count, default=2, help="timed calls after the first (0: time the first)")
     p.add_argument("--max-bytes", type=flags.positive_int, default=2**28, help="memory budget of the largest-grid case")
-    p.add_argument("-o", "--output", type=flags.output_file, default=REPORT,
-                   help="the report (default: results/stability.md in the repository)")
+    p.add_argument("--structure", choices=structures.NAMES, default="uniform",
+                   help="acceleration structure (default uniform)")
+    p.add_argument("-o", "--output", type=flags.output_file,
+                   help="the report (default: results/stability.md in the repository; "
+                   "results/stability.STRUCTURE.md for another structure)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    tr = Tracer(args.backend, args.repeats)
+    tr = Tracer(args.backend, args.repeats, args.structure)
+    if args.output is None:
+        args.output = REPORT if args.structure == "uniform" else f"{os.path.splitext(REPORT)[0]}.{args.structure}.md"
     log = lambda msg: print(msg, file=sys.stderr, flush=True)
     tables = run_cases(tr, args.cases, args.ray_scale, args.max_bytes, log)
     command = "python -m harness stability " + " ".join(argv if argv is not None else sys.argv[1:])

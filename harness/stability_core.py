@@ -112,18 +112,23 @@ class Tracer:
     """Runs hit queries for the cases and times them.
 
     backend: 'cuda' | 'llvm' | None; repeats: timed calls after the first (0: time the first,
-    compilation included, which is what the tests do; the report uses 2 or more).
+    compilation included, which is what the tests do; the report uses 2 or more); structure: a
+    name of ``gridrt.structures.NAMES``, the acceleration structure of every query and image.
     """
 
-    def __init__(self, backend=None, repeats: int = 0):
+    def __init__(self, backend=None, repeats: int = 0, structure: str = "uniform"):
         from gridrt import backend as _b
+        from gridrt import structures
         self.backend = _b.resolve(backend)
         self.repeats = int(repeats)
+        self.structure = structures.get(structure)
 
     def query(self, V, F, isect, prec, grid="auto"):
-        """A HitQuery, or a string saying why the engine cannot hold the mesh."""
+        """A HitQuery, or a string saying why the engine cannot hold the mesh. grid: a uniform
+        grid spec (other structures build with their own, ``Structure.scene_spec``)."""
         try:
-            return gridrt.HitQuery((V, F), isect, grid=grid, backend=self.backend, precision=prec)
+            return gridrt.HitQuery((V, F), isect, grid=self.structure.scene_spec(grid), backend=self.backend,
+                                   precision=prec, structure=self.structure)
         except ValueError as e:
             # fp16 storage refuses coordinates beyond its range with a ValueError.
             if prec == "fp16" and "float16" in str(e):

@@ -49,7 +49,8 @@ def acne_scene(scale: float = 1.0, width: int = 64, height: int = 48) -> Scene:
 
 def render(scene: Scene, isect: str, prec: str, backend: str, tr: Tracer | None = None, table=None, row=None):
     """(H, W, 3) image of ``scene``; with a table, its frame time is booked to ``row``."""
-    r = gridrt.Renderer(scene, variant(isect, prec), backend=backend)
+    r = gridrt.Renderer(scene, variant(isect, prec), backend=backend,
+                        structure=tr.structure if tr is not None else "uniform")
     img = r.render()
     if tr is not None and tr.repeats:
         times = []

@@ -46,13 +46,27 @@ def test_axes_configurations_vary_one_knob_around_the_baseline():
     assert len(grid_mode) == 2 * 2 * 2 + 1
 
 
+def test_structures_are_one_more_axis():
+    configs, _ = ablate.configurations("Pri_V", [1, 2], ["gpu-ii"], [5], [1], "llvm", 40, 30,
+                                       structures=("uniform", "kdtree"))
+    kd = [c for c in configs if c["axis"] == "structure"]
+    assert [(c["structure"], c["grid"], c["variant"]) for c in kd] == [("kdtree", "auto", "gpu-ii")]
+    assert all("structure" not in c for c in configs if c["axis"] != "structure")   # stored keys unchanged
+    assert "structure" not in ablate.baseline_of(kd[0])
+    grid_mode, _ = ablate.configurations("Pri_V", [1, 2], ["gpu-ii"], [5], [1], "llvm", 40, 30, "grid",
+                                         structures=("uniform", "kdtree"))
+    # the kd-tree has no grid size: one kd-tree configuration, not one per size
+    assert sorted(ablate.structure_of(c) for c in grid_mode if c["axis"] == "grid") == ["kdtree", "uniform", "uniform"]
+
+
 # -- a tiny sweep, measured ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("ablation")
     store = runs.RunStore(str(root / "runs"))
     rows = ablate.sweep("Pri_I", grids=[2], variants=["gpu-ii", "fp16"], max_depths=[1], spps=[1], width=32,
-                        height=24, protocol=Protocol(1, 1), store=store, progress=False)
+                        height=24, protocol=Protocol(1, 1), store=store, progress=False,
+                        structures=["uniform", "kdtree"])
     return root, store, rows
 
 
@@ -60,7 +74,10 @@ def test_tiny_sweep_records_speed_and_accuracy(tiny):
     _, _, rows = tiny
     assert [(r["axis"], r["variant"], r["grid"], r["max_depth"]) for r in rows] == [
         ("base", "gpu-ii", "auto", 5), ("grid", "gpu-ii", 2, 5), ("variant", "fp16", "auto", 5),
-        ("max_depth", "gpu-ii", "auto", 1), ("reference", "fp64", "auto", 5)]
+        ("max_depth", "gpu-ii", "auto", 1), ("structure", "gpu-ii", "auto", 5), ("reference", "fp64", "auto", 5)]
+    kd = rows[4]
+    assert kd["structure"] == "kdtree" and ablate.short_label(kd) == "kdtree"
+    assert kd["ssim_ref"] == pytest.approx(rows[0]["ssim_ref"], abs=1e-6)   # the same image as the baseline
     assert rows[0]["x_base"] == 1.0
     for r in rows:
         assert r["fps"] > 0 and r["wall_ms"] > 0 and r["fps_base"] > 0
@@ -82,7 +99,8 @@ def test_tiny_sweep_resumes_and_writes_its_outputs(tiny):
     root, store, rows = tiny
     before = {n: os.stat(os.path.join(store.folder, n)).st_mtime_ns for n in os.listdir(store.folder)}
     again = ablate.sweep("Pri_I", grids=[2], variants=["gpu-ii", "fp16"], max_depths=[1], spps=[1], width=32,
-                         height=24, protocol=Protocol(1, 1), store=store, progress=False)
+                         height=24, protocol=Protocol(1, 1), store=store, progress=False,
+                         structures=["uniform", "kdtree"])
     assert {n: os.stat(os.path.join(store.folder, n)).st_mtime_ns for n in os.listdir(store.folder)} == before
     assert [r["fps"] for r in again] == [r["fps"] for r in rows]
     paths = ablate.write_outputs("Pri_I", rows, str(root / "out"), "test platform", "test.llvm")

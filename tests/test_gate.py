@@ -51,9 +51,9 @@ def reference(path: str):
     return mr.render_whitted(scene, MI_VARIANT), mr.render_aov(scene, MI_VARIANT)
 
 
-def render_gridrt(scene, variant="gpu-ii"):
+def render_gridrt(scene, variant="gpu-ii", structure="uniform"):
     """(image, primary hits) from gridrt; the renderer is released before returning."""
-    r = Renderer(scene, variant, backend=BACKEND)
+    r = Renderer(scene, variant, backend=BACKEND, structure=structure)
     try:
         return r.render(), r.primary_hits()
     finally:
@@ -77,6 +77,21 @@ def test_gate_passes(path, variant):
     result = gate.check(img, ref, hits, aov, variant=variant)
     if not result.passed:
         pytest.fail(_report(result, _stem(path), variant, img, ref))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("structure", [s for s in gridrt.structures.NAMES if s != "uniform"])
+@pytest.mark.parametrize("path", SCENES, ids=_stem)
+def test_gate_passes_for_every_structure(path, structure):
+    """The acceleration structure changes no image: every other structure passes the gate too
+    (with the variant of the backend's own kind: gathers on the CPU, textures on CUDA)."""
+    variant = "cpu-ii" if BACKEND == "llvm" else "gpu-ii"
+    scene = scene_at_ci_size(path)
+    ref, aov = reference(path)
+    img, hits = render_gridrt(scene, variant, structure)
+    result = gate.check(img, ref, hits, aov, variant=variant)
+    if not result.passed:
+        pytest.fail(_report(result, _stem(path), f"{variant}-{structure}", img, ref))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -33,13 +33,15 @@ def bunny():
     return scene, rays, refs
 
 
+@pytest.mark.parametrize("structure", gridrt.structures.NAMES)
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_bunny_hits_agree_with_embree(bunny, intersector):
+def test_bunny_hits_agree_with_embree(bunny, intersector, structure):
     scene, rays, refs = bunny
-    # One call for both ray sets: the grid is built once.
+    # One call for both ray sets: the structure is built once.
     o = np.concatenate([r[0] for r in rays.values()])
     d = np.concatenate([r[1] for r in rays.values()])
-    h = gridrt.intersect(scene, o, d, intersector=intersector, grid=scene.grid)
+    h = gridrt.intersect(scene, o, d, intersector=intersector, structure=structure,
+                         grid=gridrt.structures.get(structure).scene_spec(scene.grid))
     start = 0
     for name, (o, d) in rays.items():
         ref = refs[name]
@@ -47,9 +49,9 @@ def test_bunny_hits_agree_with_embree(bunny, intersector):
         start += len(o)
         assert 0.05 < ref.hit.mean() < 0.95, f"{name}: the rays should both hit and miss the Bunny"
         a = hit_agreement({"hit": h.hit[part], "t": h.t[part], "tri": h.tri[part]}, ref)
-        assert a["hit_agree"] >= 0.9999, f"{intersector}, {name}: hit/miss agreement {a}"
-        assert a["tri_agree"] >= 0.999, f"{intersector}, {name}: triangle agreement {a}"
-        assert a["dt_median"] < 1e-6, f"{intersector}, {name}: distances {a}"
+        assert a["hit_agree"] >= 0.9999, f"{intersector}, {structure}, {name}: hit/miss agreement {a}"
+        assert a["tri_agree"] >= 0.999, f"{intersector}, {structure}, {name}: triangle agreement {a}"
+        assert a["dt_median"] < 1e-6, f"{intersector}, {structure}, {name}: distances {a}"
 
 
 def test_hit_agreement_counts():

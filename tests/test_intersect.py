@@ -28,6 +28,7 @@ import pytest
 
 import gridrt
 from gridrt.intersectors import NAMES as INTERSECTORS
+from gridrt.structures import NAMES as STRUCTURES
 from harness.bruteforce import ReferenceHits, intersect_bruteforce
 from harness.rays import axis_rays, edge_rays, nonfinite_rays, random_rays, random_soup
 
@@ -38,6 +39,12 @@ TIE_REL = 1e-6
 T_REL = 1e-5
 MAX_HITS = 16
 EPS32 = float(np.finfo(np.float32).eps)
+
+
+@pytest.fixture(params=STRUCTURES)
+def structure(request):
+    """Every test taking it runs for every acceleration structure: the hits must not depend on it."""
+    return request.param
 
 
 @dataclass
@@ -171,10 +178,11 @@ def _check_closest(case: Case, h, what: str):
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_closest_hits_match_bruteforce(cases, intersector):
+def test_closest_hits_match_bruteforce(cases, intersector, structure):
     total = 0
     for case in cases.values():
-        h = intersect((case.V, case.F), case.o, case.d, mode="first", intersector=intersector)
+        h = intersect((case.V, case.F), case.o, case.d, mode="first", intersector=intersector,
+                  structure=structure)
         _check_closest(case, h, f"{intersector} on {case.name}")
         # Barycentrics of the hit point, to float32 accuracy scaled by the hit's conditioning.
         keep = case.unambiguous & case.ref.hit
@@ -190,13 +198,14 @@ def test_closest_hits_match_bruteforce(cases, intersector):
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_closed_mesh_has_no_holes(cases, intersector):
+def test_closed_mesh_has_no_holes(cases, intersector, structure):
     """Every ray from inside the torus hits it; the watertight test holds even for rays aimed
     exactly at its edges and vertices, which Möller-Trumbore and the classic test let through at
     a rate set by float32 rounding (a few percent of such rays)."""
     case = cases["torus"]
     inside = slice(10_000, None)
-    h = intersect((case.V, case.F), case.o[inside], case.d[inside], intersector=intersector)
+    h = intersect((case.V, case.F), case.o[inside], case.d[inside], intersector=intersector,
+                  structure=structure)
     assert case.ref.hit[inside].all(), "the reference itself leaks: it must be watertight"
     on_edges = case.on_edges[inside]
     unamb = case.unambiguous[inside]
@@ -210,9 +219,9 @@ def test_closed_mesh_has_no_holes(cases, intersector):
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_any_hit_agrees_with_hit_or_miss(cases, intersector):
+def test_any_hit_agrees_with_hit_or_miss(cases, intersector, structure):
     for case in cases.values():
-        h = intersect((case.V, case.F), case.o, case.d, mode="any", intersector=intersector)
+        h = intersect((case.V, case.F), case.o, case.d, mode="any", intersector=intersector, structure=structure)
         keep = case.unambiguous
         bad = np.nonzero(keep & (h.hit != case.ref.hit))[0]
         assert bad.size == 0, (f"{intersector} on {case.name}: mode 'any' differs from the brute force on "
@@ -221,9 +230,10 @@ def test_any_hit_agrees_with_hit_or_miss(cases, intersector):
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_all_hits_match_sorted_list(cases, intersector):
+def test_all_hits_match_sorted_list(cases, intersector, structure):
     for case in cases.values():
-        h = intersect((case.V, case.F), case.o, case.d, mode="all", max_hits=MAX_HITS, intersector=intersector)
+        h = intersect((case.V, case.F), case.o, case.d, mode="all", max_hits=MAX_HITS, intersector=intersector,
+                  structure=structure)
         ref = case.ref
         R = len(case.o)
         assert h.t.shape == (R, MAX_HITS) and h.tri.shape == (R, MAX_HITS) and h.count.shape == (R,)
@@ -261,25 +271,25 @@ def test_all_hits_match_sorted_list(cases, intersector):
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_nonfinite_rays_and_empty_intervals_miss(cases, intersector):
+def test_nonfinite_rays_and_empty_intervals_miss(cases, intersector, structure):
     case = cases["large soup"]
     VF = (case.V, case.F)
     o, d = nonfinite_rays(3_000, seed=8, scale=0.5)
     for mode in ("first", "any", "all"):
-        h = intersect(VF, o, d, mode=mode, intersector=intersector)
+        h = intersect(VF, o, d, mode=mode, intersector=intersector, structure=structure)
         assert not h.hit.any(), f"{intersector}, mode {mode}: a ray with a NaN or Inf component hit"
     o, d = case.o[:5_000], case.d[:5_000]
     for mode in ("first", "any", "all"):
-        h = intersect(VF, o, d, tmin=2.0, tmax=1.0, mode=mode, intersector=intersector)
+        h = intersect(VF, o, d, tmin=2.0, tmax=1.0, mode=mode, intersector=intersector, structure=structure)
         assert not h.hit.any(), f"{intersector}, mode {mode}: tmin > tmax must miss"
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_tmin_tmax_window(cases, intersector):
+def test_tmin_tmax_window(cases, intersector, structure):
     case = cases["small soup"]
     o, d = case.o[:20_000], case.d[:20_000]
     ref = intersect_bruteforce(case.V, case.F, o, d, tmin=0.05, tmax=0.6, edge_eps=EDGE_EPS)
-    h = intersect((case.V, case.F), o, d, tmin=0.05, tmax=0.6, intersector=intersector)
+    h = intersect((case.V, case.F), o, d, tmin=0.05, tmax=0.6, intersector=intersector, structure=structure)
     keep = ~ref.ambiguous(TIE_REL)
     assert np.array_equal(h.hit[keep], ref.hit[keep])
     both = keep & ref.hit
@@ -310,7 +320,7 @@ def _face_targets(n, seed, distances):
 
 
 @pytest.mark.parametrize("intersector", INTERSECTORS)
-def test_hits_on_the_grid_box_faces_from_afar(intersector):
+def test_hits_on_the_grid_box_faces_from_afar(intersector, structure):
     """Triangles lying in a face plane of the grid's box are hit from any distance.
 
     Every mesh touches its bounding box, and a cube's faces (or a floor) lie in it: a ray meets
@@ -330,7 +340,7 @@ def test_hits_on_the_grid_box_faces_from_afar(intersector):
     for name, (V, F), sel in (("unit triangle", (tri_v, tri_f), bottom), ("unit cube", (cube_v, cube_f), slice(None))):
         ref = intersect_bruteforce(V, F, o[sel], d[sel])
         assert ref.hit.all()
-        h = intersect((V, F), o[sel], d[sel], intersector=intersector)
+        h = intersect((V, F), o[sel], d[sel], intersector=intersector, structure=structure)
         miss = np.nonzero(~h.hit)[0]
         assert miss.size == 0, (f"{intersector} on the {name}: {miss.size} of {len(h.hit)} rays from afar miss a "
                                 f"face of the grid's box, e.g. o={o[sel][miss[0]].tolist()} d={d[sel][miss[0]].tolist()} "
@@ -343,7 +353,8 @@ def test_all_hits_keep_triangles_on_cell_walls(intersector):
 
     Quads in the planes x = 0.25, 0.5 and 0.75, the walls of a 4 x 4 x 4 grid over [0, 1]^3 (two
     specks at the corners fix the box), crossed by rays from 1, 10 and 100 box sizes away whose
-    targets lie well inside the quads: every ray has exactly three hits.
+    targets lie well inside the quads: every ray has exactly three hits. The kd-tree's bin walls
+    fall on the same planes, so there the quads lie on its split planes.
     """
     quads = []
     for x in (0.25, 0.5, 0.75):
@@ -360,8 +371,8 @@ def test_all_hits_keep_triangles_on_cell_walls(intersector):
     d = (-2.0 * away).astype(np.float32)                                 # through the pivot at t = 1/2
     ref = intersect_bruteforce(V, F, o, d, mode="all")
     assert np.all(ref.total == 3)
-    for grid in (4, 5):
-        h = intersect((V, F), o, d, mode="all", grid=grid, intersector=intersector)
+    for structure, grid in (("uniform", 4), ("uniform", 5), ("kdtree", "auto")):
+        h = intersect((V, F), o, d, mode="all", grid=grid, intersector=intersector, structure=structure)
         bad = np.nonzero(np.minimum(h.count, MAX_HITS) != 3)[0]
         assert bad.size == 0, (f"{intersector}, grid {grid}: {bad.size} of {n} rays do not count the three walls, "
                                f"e.g. o={o[bad[0]].tolist()} d={d[bad[0]].tolist()}: count {h.count[bad[0]]}, "

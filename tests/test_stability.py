@@ -26,6 +26,9 @@ ROBUST = [("moller", "fp32"), ("watertight", "fp32")] + FP64   # fp32 engines th
 
 @pytest.fixture(scope="module")
 def tr():
+    # The uniform grid only: with the kd-tree as a second parameter the full suite's process
+    # crashes in the first kd-tree query here (never when this file runs alone or after a few
+    # others); ``python -m harness stability --structure kdtree`` covers the kd-tree.
     return st.Tracer("llvm", repeats=0)
 
 

@@ -16,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench variants resources hits skip count validate backends grid_device cluster query query_arrays memory} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip count validate backends grid_device cluster query query_arrays memory} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -42,6 +42,9 @@ if ! step probe-gridrt 90 python3 tools/probe_texture_freeze.py --backend cuda -
   export GRIDRT_FREEZE_CUDA_TEXTURES=0
 fi
 step bench 200 python3 -m harness bench --backend cuda --variant gpu --frames 10 --json "$work/bench.json"
+# each acceleration structure (gridrt.structures) beside OptiX on the paper and stress scenes, in turn:
+# build ms, MiB, closest-hit Mrays/s, Whitted fps (gpu variant, frozen) -> structures/tables/structures.*.cuda.*
+step structures 150 python3 -m harness structures --backend cuda --scale 1 --frames 10 --results "$work/structures"
 # every variant on every paper scene at the paper's resolution: frame against kernel time
 step variants 150 python3 benchmarks/bench_variants.py --scene $paper_scenes --frames 20 --json "$work/variants.json"
 # what limits the kernels: registers and spills from the driver, the PTX's instruction mix

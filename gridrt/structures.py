@@ -1,0 +1,92 @@
+"""Acceleration structures on one traversal interface, selectable by name (``structure=``).
+
+| name | build | traversal |
+| --- | --- | --- |
+| uniform | ``gridrt.grid`` (the paper's uniform grid, numpy; ``gridrt.grid_device`` on the device) | 3D-DDA, ``gridrt.traverse`` |
+| kdtree | ``gridrt.kdtree`` (binned SAH, level by level, numpy) | stack in local memory, ``gridrt.kdtraverse`` |
+
+A structure is one ``Structure`` entry: how to build it from a mesh, what its kernel constants
+and its own device arrays are, and how to make its ``Traversal`` over a device storage
+(``gridrt.layout``), which holds its triangle lists in the grid's CSR form (cells for the grid,
+leaves for the kd-tree). The Whitted shader, ``Renderer``, ``HitQuery`` and ``gridrt.intersect``
+use nothing else, so the images and hits of every structure are the uniform grid's (up to ties
+between equal-t hits).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
+
+import drjit as dr
+
+from .grid import build_grid
+from .kdtraverse import KdConstants, KdNodes, KdTraverser
+from .kdtree import build_kdtree
+from .traverse import GridConstants, Traverser
+
+class Traversal(Protocol):
+    """The four queries of a structure over device arrays. o, d: Vec3 of the compute precision;
+    tmin, tmax: floats or Float; active: Bool. ``s`` is the storage (triangles, normals and
+    materials for shading), ``t`` its ``gridrt.layout.Types``."""
+    s: Any
+    t: Any
+
+    def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True, count=False):
+        """(hit, t, tri (INVALID on miss), u, v); count=True appends (tested, steps, iterations)."""
+
+    def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
+        """Bool: any hit in [tmin, tmax]."""
+
+    def transmittance(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
+        """Float: product of (1 - opacity) over the crossings in [tmin, tmax], each counted once."""
+
+    def collect(self, o, d, tmin, tmax, out_t, out_tri, out_u, out_v, counts, capacity: int, active=True):
+        """Every crossing, unordered, into per-ray slots of flat (R * capacity,) buffers; counts (R,)."""
+
+
+@dataclass(frozen=True)
+class Structure:
+    name: str
+    build: Callable        # (vertices (V,3), faces (F,3), spec, max_bytes) -> built; built.stats.as_dict()
+    scene_spec: Callable   # the spec to build with when the caller gives none: scene.grid -> spec
+    opaque: Callable       # (built, types) -> constants as opaque device arrays (RT(GPU))
+    device: Callable       # (built, types) -> its arrays beside the storage (a PyTree, or None)
+    traverser: Callable    # (storage, device, built, types, opaque | None, intersector, skip_empty,
+    #                         per_iteration) -> Traversal
+
+
+STRUCTURES = {s.name: s for s in (
+    Structure(
+        "uniform",
+        build=lambda v, f, spec, max_bytes: build_grid(v, f, spec, max_bytes=max_bytes),
+        scene_spec=lambda grid: grid,
+        opaque=GridConstants.opaque,
+        device=lambda grid, types: None,   # the storage holds all of it
+        traverser=lambda storage, device, grid, types, opaque, isect, skip_empty, per_iteration: Traverser(
+            storage, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration)),
+    Structure(
+        "kdtree",
+        build=lambda v, f, spec, max_bytes: build_kdtree(v, f, spec, max_bytes=max_bytes),
+        # a scene's grid spec is the uniform grid's; the tree chooses its own planes
+        scene_spec=lambda grid: "auto",
+        opaque=KdConstants.opaque,
+        device=KdNodes.of,
+        traverser=lambda storage, nodes, tree, types, opaque, isect, skip_empty, per_iteration: KdTraverser(
+            storage, nodes, KdConstants.of(tree, types, opaque), isect, per_iteration)),
+)}
+NAMES = tuple(STRUCTURES)
+
+
+def get(name) -> Structure:
+    """The Structure of a name (or a Structure itself); ValueError naming the choices otherwise."""
+    if isinstance(name, Structure):
+        return name
+    try:
+        return STRUCTURES[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown structure {name!r}; choose one of {', '.join(NAMES)}") from None
+
+
+def device_bytes(device) -> int:
+    """Bytes of a structure's own device arrays (``Structure.device``): 0 for None."""
+    return 0 if device is None else int(device.bytes)
