@@ -10,7 +10,7 @@ kd-tree's nodes, leaf offsets and references), closest-hit Mrays/s of ``HitQuery
 gathers) on the primary rays with the rays on the device, its kernel frozen (replayed, not traced
 anew each call), and Whitted fps of ``Renderer`` (frozen frames); beside them Mitsuba 3's ``ray_intersect_preliminary`` Mrays/s and frozen ``whitted`` fps
 (Embree on llvm_ad_rgb, OptiX on cuda_ad_rgb) on the same rays and scene. All contenders of a
-scene take turns call by call (``measure.time_interleaved``): the frames in one round, the hits in
+scene take turns call by call (``timing.time_interleaved``): the frames in one round, the hits in
 another, so the ratios hold on a loaded machine.
 
 Writes ``<results>/tables/structures.<platform>.<backend>.{md,csv}`` and the plot of fps against
@@ -23,8 +23,10 @@ import os
 import sys
 import time
 
-from .bench import PAPER_SCENES, scaled_scene
-from .measure import REPO, Protocol, platform_name, platform_slug, time_interleaved
+from . import paper
+from .bench import scaled_scene
+from .runs import REPO, platform_name, platform_slug
+from .timing import Protocol, time_interleaved
 
 STRESS_SCENES = ("stress_teapot_stadium", "stress_thin", "stress_million")
 COLUMNS = ["scene", "structure", "build_ms", "MiB", "Mrays/s", "x Mitsuba rays", "fps", "x Mitsuba fps"]
@@ -74,7 +76,7 @@ def measure_scene(scene, structures, backend: str, variant: str, protocol: Proto
             dr.eval(frozen(q.storage, q.accel, O, D))
             dr.sync_thread()
         frames[name], hits[name] = frame, _wall(closest)
-    ref = mr.Reference(scene, variant=mr.VARIANTS[backend])
+    ref = mr.Reference(scene, variant=mr.MITSUBA_VARIANTS[backend])
     ref.render(frozen=True)
     frames[MITSUBA] = _wall(lambda: ref.render(frozen=True))
     mref = embree_ref.MitsubaReference(scene, variant=f"{backend}_ad_rgb")
@@ -119,7 +121,7 @@ def main(argv=None) -> int:
 
     from . import flags
     ap = flags.Parser(prog="python -m harness structures", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", nargs="+", type=flags.scene_in_scenes, default=list(PAPER_SCENES + STRESS_SCENES))
+    ap.add_argument("--scene", nargs="+", type=flags.scene_in_scenes, default=list(paper.scene_names()) + list(STRESS_SCENES))
     ap.add_argument("--structure", nargs="+", choices=gridrt.structures.NAMES, default=list(gridrt.structures.NAMES))
     ap.add_argument("--backend", choices=("llvm", "cuda"))
     ap.add_argument("--variant", choices=gridrt.variants.NAMES, help="default: cpu-ii on llvm, gpu on cuda "
