@@ -16,17 +16,16 @@ from dataclasses import dataclass
 
 import drjit as dr
 
+from . import offset as _offset
 from .scene import Scene
 from .traverse import Traverser
-
-EPS = 1e-4
-"""Secondary rays start EPS * (1 + max|p_i|) off the surface along the geometric normal."""
 
 
 @dataclass
 class Hit:
     p: object
     ng: object          # geometric normal, facing the incoming ray
+    mag: object         # offset scale of the triangle, per component (gridrt.offset.magnitude)
     n: object           # shading normal, facing the incoming ray
     entering: object    # Bool: the ray arrived on the front side (before flipping)
     mat: object         # MaterialRecord
@@ -73,11 +72,11 @@ class Shader:
         return f
 
     # -- pieces -----------------------------------------------------------------------------------
-    def offset(self, p, ng, direction):
-        """Origin of a ray leaving p in ``direction``: pushed to that side of the surface."""
-        scale = EPS * (1.0 + dr.max(dr.abs(p)))
-        side = dr.select(dr.dot(ng, direction) >= 0, 1.0, -1.0)
-        return p + ng * (scale * side)
+    @staticmethod
+    def offset(h: Hit, direction):
+        """Origin of a ray leaving h in ``direction``: pushed to that side of the surface
+        (``gridrt.offset``)."""
+        return _offset.origin(h.p, h.ng, h.mag, direction)
 
     def surface(self, tri, u, v, d, active):
         v0, v1, v2 = self.s.triangle(tri, active)
@@ -92,7 +91,7 @@ class Shader:
         front = dr.dot(ng, d) < 0
         flip = dr.select(front, 1.0, -1.0)
         mat = self.s.material(self.s.face_material(tri, active), active)
-        return Hit(p, ng * flip, n * flip, front, mat)
+        return Hit(p, ng * flip, _offset.magnitude(v0, v1, v2), n * flip, front, mat)
 
     def local(self, h: Hit, d, active):
         """Ambient + Phong of every point light, each attenuated by its shadow ray (Vec3)."""
@@ -105,7 +104,7 @@ class Shader:
             ldir = to_light * dr.rsqrt(r2)
             ndl = dr.dot(h.n, ldir)
             lit = active & (ndl > 0)
-            o = self.offset(h.p, h.ng, ldir)
+            o = self.offset(h, ldir)
             seg = pos - o
             dist = dr.norm(seg)
             sdir = seg / dist
@@ -114,7 +113,10 @@ class Shader:
             if self.features["specular"]:
                 refl = 2.0 * ndl * h.n - ldir
                 rv = dr.maximum(dr.dot(refl, -d), 0.0)
-                spec = dr.select(h.mat.ns == 0, 1.0, dr.power(rv, h.mat.ns))
+                # Dr.Jit 1.5's Float64 dr.power gives -inf (not 0) for results near 6e-309, which
+                # (R.V)^ns meets at ns = 120: anything not positive is 0.
+                power = dr.power(rv, h.mat.ns)
+                spec = dr.select(h.mat.ns == 0, 1.0, dr.select(power > 0, power, 0.0))
                 colour += h.mat.ks * spec
             out += dr.select(lit, colour * intensity * (shadow / r2), 0.0)
         return out
@@ -219,7 +221,7 @@ class Shader:
                 break
             nd, w, _ = self.secondary(d, h)
             alive = hit & (w > 0)
-            o, d, weight = self.offset(h.p, h.ng, nd), nd, weight * w
+            o, d, weight = self.offset(h, nd), nd, weight * w
             dr.eval(alive, o, d, weight, radiance)
             idx, real = _compress(alive)
             g = lambda x: dr.gather(type(x), x, idx)
@@ -252,7 +254,7 @@ class Shader:
                 if count:
                     reflection += m.UInt32(alive & mirror)
                     refraction += m.UInt32(alive & ~mirror)
-                o = self.offset(h.p, h.ng, nd)
+                o = self.offset(h, nd)
                 d = nd
                 weight *= w
         else:
@@ -301,7 +303,7 @@ class Shader:
                     continue
                 g = lambda x: dr.gather(type(x), x, idx)
                 ndg = g(nd)
-                parts.append((g(pixel), self.offset(g(h.p), g(h.ng), ndg), ndg, g(weight) * g(w)))
+                parts.append((g(pixel), _offset.origin(g(h.p), g(h.ng), g(h.mag), ndg), ndg, g(weight) * g(w)))
             if not parts:
                 break
             pixel, o, d, weight = (_concat([p[i] for p in parts]) for i in range(4))

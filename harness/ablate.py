@@ -34,7 +34,7 @@ Every configuration records (as a ``harness.runs`` record, kind 'ablate', so a s
   different triangle (the variant's storage, intersector and precision at the configuration's grid);
 * acne: the fraction of lit-facing primary hits (pixels whose surface faces some light) whose
   shadow ray towards a light it faces, spawned as the renderer spawns it (from the barycentric
-  hit point, EPS (1 + max|p|) along the geometric normal, ``gridrt.whitted``), first hits *the
+  hit point, a few float spacings along the geometric normal, ``gridrt.offset``), first hits *the
   very triangle it left*: a flat triangle cannot shadow itself, so every such hit is acne;
 * acne_no_offset: the same with the shadow ray starting on the surface (no offset), which shows
   how much acne the offset removes at each precision and intersector;
@@ -229,7 +229,7 @@ def shadow_tests(scene, query, hits, directions, precision: str) -> dict:
     ray unoccluded), acne (offset shadow ray first hits the triangle it left), acne_raw (the same
     without the offset), and hit (R,) bool.
     """
-    from gridrt.whitted import EPS
+    from gridrt.offset import magnitude_np, origin_np
     R, L = len(hits.hit), len(scene.lights)
     dt = np.float64 if precision == "fp64" else np.float32
     store = np.float16 if precision == "fp16" else dt  # fp16 stores vertices and normals in half
@@ -254,14 +254,13 @@ def shadow_tests(scene, query, hits, directions, precision: str) -> dict:
         ni = N[f[:, 0]] * (1 - u - w) + N[f[:, 1]] * u + N[f[:, 2]] * w
         length = np.linalg.norm(ni, axis=1, keepdims=True)
         n = np.where(length > 0, ni / np.where(length > 0, length, 1), ng / flip) * flip
-    eps = (EPS * (1.0 + np.max(np.abs(p), axis=1))).astype(dt)[:, None]
+    mag = magnitude_np(v0, v1, v2)
     for li, light in enumerate(scene.lights):
         pos = light.position.astype(dt)[None, :]
         ldir = pos - p
         ldir /= np.linalg.norm(ldir, axis=1, keepdims=True)
         facing = np.einsum("ij,ij->i", n, ldir) > 0
-        side = np.where(np.einsum("ij,ij->i", ng, ldir) >= 0, 1.0, -1.0).astype(dt)[:, None]
-        for name, origin in (("offset", p + ng * (eps * side)), ("raw", p)):
+        for name, origin in (("offset", origin_np(p, ng, mag, ldir)), ("raw", p)):
             # t is in units of the segment: the light sits at t = 1
             h = query.run(origin, pos - origin, tmin=0.0, tmax=1.0)
             own = h.hit & (h.tri.astype(np.int64) == tri)

@@ -38,8 +38,8 @@ from gridrt.scene import Scene
 MITSUBA_VARIANTS = {"llvm": "llvm_ad_rgb", "cuda": "cuda_ad_rgb"}
 """gridrt backend name -> the Mitsuba variant used for the reference."""
 
-EPS_SCALE = 1e-4
-"""Secondary-ray offset ``eps(p) = EPS_SCALE (1 + max|p_i|)`` (docs/whitted.md)."""
+OFFSET_ULPS = 64
+"""Secondary rays start this many float spacings off the surface (docs/whitted.md, ``offset``)."""
 
 MAX_SHADOW_CROSSINGS = 4096
 """Guard on the number of transparent surfaces a shadow ray may cross (never reached in practice;
@@ -321,11 +321,18 @@ def _make_class():
             mat = dr.gather(mi.UInt32, self.slot_material, slot, active)
             return tri, mat
 
-        def _geometric_normal(self, tri, active):
+        def _surface(self, tri, uv, active):
+            """(hit point from the barycentrics uv, unit Ng, the offset scale of docs/whitted.md)
+            on triangle ``tri``. (``o + t d`` would carry the rounding of the ray's origin and
+            length, more than the offset allows for.)"""
             p0 = dr.gather(mi.Point3f, self.tri_p, tri * 3 + 0, active)
             p1 = dr.gather(mi.Point3f, self.tri_p, tri * 3 + 1, active)
             p2 = dr.gather(mi.Point3f, self.tri_p, tri * 3 + 2, active)
-            return dr.normalize(dr.cross(p1 - p0, p2 - p0))
+            p = p0 * (1.0 - uv.x - uv.y) + p1 * uv.x + p2 * uv.y
+            lo = dr.minimum(dr.minimum(p0, p1), p2)
+            hi = dr.maximum(dr.maximum(p0, p1), p2)
+            scale = dr.maximum(dr.maximum(dr.abs(lo), dr.abs(hi)), dr.max(hi - lo))
+            return p, dr.normalize(dr.cross(p1 - p0, p2 - p0)), scale
 
         def _shading_normal(self, tri, uv, ng, active):
             if not self.has_normals:
@@ -338,11 +345,13 @@ def _make_class():
             return dr.normalize(n0 * (1.0 - b1 - b2) + n1 * b1 + n2 * b2)
 
         @staticmethod
-        def _offset(p, ng, d_new):
-            """docs/whitted.md: ``p + s Ng eps(p)``, ``s = sign(Ng . d_new)``, eps relative to |p|."""
-            eps = EPS_SCALE * (1.0 + dr.max(dr.abs(p)))
-            s = dr.select(dr.dot(ng, d_new) >= 0, 1.0, -1.0)
-            return p + ng * (s * eps)
+        def _offset(p, ng, scale, d_new):
+            """docs/whitted.md: ``p + s OFFSET_ULPS Ng * ulp(m)`` per component, ``s = sign(Ng . d_new)``,
+            ulp(m) the float32 spacing in the binade of the offset scale m (at least 2^-63)."""
+            bits = dr.reinterpret_array(mi.Vector3i, dr.maximum(scale, 2.0 ** -63)) & 0x7F800000
+            ulp = dr.reinterpret_array(mi.Vector3f, bits) * (2.0 ** -23)
+            s = dr.select(dr.dot(ng, d_new) >= 0, OFFSET_ULPS, -OFFSET_ULPS)
+            return p + ng * (ulp * s)
 
         # -- shadow rays -------------------------------------------------------------------------
         @dr.syntax
@@ -363,14 +372,13 @@ def _make_class():
                 crossings += 1
                 go = hit & (T > 0) & (crossings < MAX_SHADOW_CROSSINGS)
                 # continue just past the surface crossed, so that it is counted once
-                q = o + d * pi.t
-                ng = self._geometric_normal(tri, go)
-                o[go] = self._offset(q, ng, d)
+                q, ng, scale = self._surface(tri, pi.prim_uv, go)
+                o[go] = self._offset(q, ng, scale, d)
             return T
 
         # -- one hit -----------------------------------------------------------------------------
         @dr.syntax
-        def _local(self, scene, p, ng, n, d, mat, active):
+        def _local(self, scene, p, ng, scale, n, d, mat, active):
             """L_local of docs/whitted.md at hit point ``p`` (ambient + Phong over point lights)."""
             ka = dr.gather(mi.Color3f, self.mat_ka, mat, active)
             kd = dr.gather(mi.Color3f, self.mat_kd, mat, active)
@@ -391,11 +399,13 @@ def _make_class():
                     lit = active & (nl > 0)
                     S = mi.Float(1.0)
                     if dr.hint(self.shadows, mode="scalar"):
-                        S = self._transmittance(scene, self._offset(p, ng, ldir), ds.p, lit)
+                        S = self._transmittance(scene, self._offset(p, ng, scale, ldir), ds.p, lit)
                     r = n * (2.0 * nl) - ldir
                     rv = dr.maximum(dr.dot(r, -d), 0.0)
                     # rv^ns with 0^0 = 1
-                    phong = dr.select(ns == 0, 1.0, dr.select(rv > 0, dr.power(rv, ns), 0.0))
+                    # (dr.power can return -inf instead of a result below the smallest float)
+                    power = dr.power(rv, ns)
+                    phong = dr.select(ns == 0, 1.0, dr.select((rv > 0) & (power > 0), power, 0.0))
                     term = (kd * nl + ks * phong) * I_r2 * S
                     L[lit] += term
                     j += 1
@@ -430,14 +440,13 @@ def _make_class():
                 L[~hit] += w * self.background
 
                 tri, mat = self._hit(pi, hit)
-                ng = self._geometric_normal(tri, hit)
+                p, ng, scale = self._surface(tri, pi.prim_uv, hit)
                 dn = dr.dot(ng, d)
                 entering = dn < 0
                 flip = dn > 0  # triangles are two-sided; the side is decided by Ng alone
                 n = self._shading_normal(tri, pi.prim_uv, ng, hit)
                 n = dr.select(flip, -n, n)
-                p = o + d * pi.t
-                L[hit] += w * self._local(scene, p, ng, n, d, mat, hit)
+                L[hit] += w * self._local(scene, p, ng, scale, n, d, mat, hit)
 
                 # secondary rays
                 kr = dr.gather(mi.Float, self.mat_kr, mat, hit)
@@ -459,7 +468,7 @@ def _make_class():
                 # push the transmitted ray first so that the reflected one is walked first
                 for push, d_new, w_new in ((refracts, d_trans, w * (1.0 - opacity)),
                                            (reflects, d_refl, w * kr)):
-                    st_o = _slot_write(st_o, self._offset(p, ng, d_new), sp, push)
+                    st_o = _slot_write(st_o, self._offset(p, ng, scale, d_new), sp, push)
                     st_d = _slot_write(st_d, d_new, sp, push)
                     st_w = _slot_write(st_w, w_new, sp, push)
                     st_k = _slot_write(st_k, k + 1, sp, push)

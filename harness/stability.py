@@ -37,11 +37,12 @@ import numpy as np
 
 from gridrt import structures
 from gridrt.intersectors import NAMES as INTERSECTORS
+from gridrt.offset import OFFSET_ULPS
 
 from .stability_core import ENGINES, REFERENCE, CaseTable, Tracer, engine_label
 from .stability_hits import (case_degenerate, case_grazing, case_grid, case_invalid, case_scale,
                              case_self_intersection, case_watertight)
-from .stability_images import case_acne, case_shading
+from .stability_images import case_acne, case_moved, case_shading
 
 REPORT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stability.md")
 """Where the report goes by default, wherever the command runs from (README: results/stability.md)."""
@@ -53,6 +54,7 @@ CASES = {
     "watertight": case_watertight,
     "self_intersection": case_self_intersection,
     "acne": case_acne,
+    "moved": case_moved,
     "grazing": case_grazing,
     "scale": case_scale,
     "degenerate": case_degenerate,
@@ -60,6 +62,10 @@ CASES = {
     "invalid": case_invalid,
     "shading": case_shading,
 }
+
+
+IMAGE_WIDTHS = {"acne": 64, "moved": 64, "shading": 32}
+"""Image width of the cases that render (``ray_scale`` scales their pixel count)."""
 
 
 def run_cases(tr: Tracer, names, ray_scale: float = 1.0, max_bytes: int = 2**28, log=None) -> list[CaseTable]:
@@ -70,8 +76,8 @@ def run_cases(tr: Tracer, names, ray_scale: float = 1.0, max_bytes: int = 2**28,
     for name in names:
         t0 = time.perf_counter()
         fn = CASES[name]
-        if name in ("acne", "shading"):
-            out = fn(tr, width=max(8, int(round((64 if name == "acne" else 32) * math.sqrt(ray_scale)))))
+        if name in IMAGE_WIDTHS:
+            out = fn(tr, width=max(8, int(round(IMAGE_WIDTHS[name] * math.sqrt(ray_scale)))))
         elif name == "grid":
             out = fn(tr, max(100, int(sizes[name] * ray_scale)), max_bytes=max_bytes)
         else:
@@ -107,23 +113,31 @@ def headline(tables: list[CaseTable]) -> list[str]:
     if "self_intersection" in by and "lost_by_scale" in by:
         t, s = by["self_intersection"], by["lost_by_scale"]
         rows32 = [engine_label(i, p) for i in INTERSECTORS for p in ("fp32", "fp64")]
-        selfhit = _worst(t, rows32, ["reflection self-hit", "refraction self-hit", "shadow self-hit"])
-        small = [c for c in s.columns if float(c) < 1e-5]
-        ok = [c for c in s.columns if float(c) >= 1e-4]
-        out.append(f"Self-intersection (fp32/fp64, hit points with coordinates 1e-8 .. 1e8): {pct(selfhit)} "
-                   f"of reflection, refraction and shadow rays hit the surface they left. But the absolute "
-                   f"floor of the offset (1e-4) carries refracted rays past objects smaller than about "
-                   f"1e-4: {pct(_worst(s, rows32, small))} of refracted rays miss the far side of a sphere of "
-                   f"radius s <= 1e-6, {pct(_worst(s, rows32, ok))} at s >= 1e-4.")
+        out.append(f"Self-intersection (hit points with coordinates 1e-8 .. 1e8, offsets of "
+                   f"{OFFSET_ULPS} float spacings): "
+                   + ", ".join(f"{r} {pct(_worst(t, [r], ['reflection self-hit', 'refraction self-hit', 'shadow self-hit']))}"
+                               for r in rows32)
+                   + f" of reflection, refraction and shadow rays hit the surface they left; "
+                   f"{pct(_worst(s, rows32))} of refracted rays miss the far side of the sphere, at any scale.")
     if "acne" in by and "leaks" in by:
         a, l = by["acne"], by["leaks"]
         rows32 = [engine_label(i, p) for i in INTERSECTORS for p in ("fp32", "fp64")]
-        big = [c for c in a.columns if float(c) >= 1e-2]
-        small = [c for c in a.columns if float(c) <= 1e-4]
-        out.append(f"Shadow acne in images (fp32/fp64): {pct(_worst(a, rows32, big))} of pixels, and "
-                   f"{pct(_worst(l, rows32, big))} light leaks, for scenes scaled 1e-2 .. 1e8; at 1e-8 .. 1e-4 "
-                   f"up to {pct(_worst(a, rows32, small))} acne and {pct(_worst(l, rows32, small))} light leaks "
-                   f"(the offset puts shadow rays past their occluders), the same in every precision.")
+        out.append(f"Shadow acne in images (fp32/fp64), scenes scaled 1e-8 .. 1e8: "
+                   + ", ".join(f"{r} {pct(_worst(a, [r]))}" for r in rows32)
+                   + f" of pixels; light leaks at most {pct(_worst(l, rows32))}.")
+    if "moved" in by:
+        t = by["moved"]
+        scaled = [c for c in t.columns if c.startswith("s=")]
+        moved = [c for c in t.columns if c.startswith("T=")]
+        near = [c for c in moved if float(c[2:]) <= 1e4]
+        far = [c for c in moved if float(c[2:]) > 1e4]
+        r32 = [engine_label(i, "fp32") for i in INTERSECTORS]
+        r64 = [engine_label(i, "fp64") for i in INTERSECTORS]
+        out.append(f"Scaled or moved images (pixels off by 1/255 against the scene in place): scaled "
+                   f"1e-6 .. 1e6 at most {pct(_worst(t, r32 + r64, scaled))} (fp32/fp64); moved up to 1e6, "
+                   f"fp64 at most {pct(_worst(t, r64, moved))}; fp32 at most {pct(_worst(t, r32, near))} up to "
+                   f"1e4 and " + ", ".join(f"{pct(_worst(t, r32, [c]))} at {c[2:]}" for c in far)
+                   + " (its hit points there are coarser than the scene's detail).")
     if "scale" in by and "offset" in by:
         rows = [engine_label(i, "fp32") for i in INTERSECTORS]
         out.append("Scale sweep 1e-6 .. 1e6 and offsets up to 1e7 (fp32 mismatch rate against the brute force): "

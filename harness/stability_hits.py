@@ -7,6 +7,8 @@ import dataclasses
 
 import numpy as np
 
+from gridrt.offset import OFFSET_ULPS
+
 from gridrt.grid import GridError, build_grid
 
 from .bruteforce import intersect_bruteforce
@@ -105,12 +107,13 @@ def _self_rays(scale, n, seed):
 def secondary_rays(q, o, d, w, ior=1.5):
     """Hit points of primary rays (o, d) and the three rays gridrt.whitted would leave them by.
 
-    Uses the query's own traversal and storage, and ``gridrt.whitted.Shader``'s offset and
-    reflection, in the query's compute precision. Returns numpy: hit (R,), origins and directions
+    Uses the query's own traversal and storage, ``gridrt.offset``'s origins and
+    ``gridrt.whitted.Shader``'s reflection, in the query's compute precision. Returns numpy: hit (R,), origins and directions
     (3, R, 3) for reflection, refraction (entering, ``ior``) and shadow (towards ``w`` flipped into
     the hemisphere of the normal).
     """
     import drjit as dr
+    from gridrt.offset import magnitude, origin as ray_origin
     from gridrt.whitted import Shader
     T = q.types
     F, V = T.Float, T.Vec3
@@ -130,7 +133,7 @@ def secondary_rays(q, o, d, w, ior=1.5):
     shadow = dr.select(dr.dot(W, ng) > 0, W, -W)
     out = []
     for nd in (refl, refr, shadow):
-        no = Shader.offset(None, p, ng, nd)
+        no = ray_origin(p, ng, magnitude(v0, v1, v2), nd)
         dr.eval(no, nd)
         out.append((np.stack([no[i].numpy() for i in range(3)], 1), np.stack([nd[i].numpy() for i in range(3)], 1)))
     return hit.numpy(), np.stack([x[0] for x in out]), np.stack([x[1] for x in out])
@@ -141,8 +144,9 @@ def case_self_intersection(tr: Tracer, n: int = 4000, seed: int = 1, engines=ENG
     pooled = CaseTable("self_intersection", "Self-intersection of secondary rays (pooled over scales 1e-8 .. 1e8)",
                    "Rays leave the hit points of primary rays on a sphere (radius s, 320 triangles, "
                    "coordinates of the order of s for s = 1e-8, 1e-6, ..., 1e8, so that hit-point "
-                   "coordinates spread log-uniformly over 1e-8 .. 1e8) with the offset of gridrt.whitted "
-                   "(EPS (1 + max|p|) along the geometric normal, EPS = 1e-4). 'self-hit': the ray hits the "
+                   "coordinates spread log-uniformly over 1e-8 .. 1e8) with the offset of gridrt.offset "
+                   f"({OFFSET_ULPS} float spacings of the triangle's coordinates along the geometric "
+                   "normal). 'self-hit': the ray hits the "
                    "sphere it left (reflection and shadow rays must miss a convex mesh; a refracted ray "
                    "must travel at least 1.4 s). 'refraction lost': the refracted ray misses the far side "
                    "altogether (the offset carried it past). Rates over primary hits.")

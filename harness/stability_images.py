@@ -18,6 +18,10 @@ from .stability_hits import SELF_SCALES
 # -- case: shadow acne in images ------------------------------------------------------------------------
 
 ACNE_SCALES = SELF_SCALES
+MOVE_DIRECTION = np.array([1.0, -0.7, 0.4])
+"""Direction the moved scenes go (as the offset sweep's soup)."""
+MOVED_SCALES = tuple(10.0 ** k for k in range(-6, 7, 2))
+MOVED_TRANSLATIONS = tuple(10.0 ** k for k in range(2, 7))
 
 
 def variant(isect: str, prec: str):
@@ -29,22 +33,36 @@ def variant(isect: str, prec: str):
     return Variant(f"stress-{isect}-{prec}", "stress", "gather", False, isect, prec)
 
 
-def acne_scene(scale: float = 1.0, width: int = 64, height: int = 48) -> Scene:
-    """A faceted sphere on a floor under one light, everything scaled by ``scale``.
+def acne_scene(scale: float = 1.0, width: int = 64, height: int = 48, translate: float = 0.0,
+               snap: float | None = None) -> Scene:
+    """A faceted sphere on a floor under one light, everything scaled by ``scale``, then moved by
+    ``translate * MOVE_DIRECTION``.
 
     The light's intensity grows with scale^2 so that the image does not depend on the scale.
+    Coordinates are first rounded to the float32 values they take at ``snap * MOVE_DIRECTION``
+    (default: where the scene goes), so that ``acne_scene(s, translate=0, snap=T)`` is exactly
+    ``acne_scene(s, translate=T)`` put back in place.
     """
     sv, sf = icosphere(2, 0.5, (0.0, 0.55, 0.0))
     k = 2.0
     fv = np.array([[-k, 0, -k], [k, 0, -k], [k, 0, k], [-k, 0, k]], np.float32)
     ff = np.array([[0, 2, 1], [0, 3, 2]], np.int32)
     V, F = merge((sv, sf), (fv, ff))
-    V = (V.astype(np.float64) * scale).astype(np.float32)
+    if snap is None:
+        snap = translate
+    grid = snap * MOVE_DIRECTION
+    move = translate * MOVE_DIRECTION
+
+    def place(x):
+        # on the float32 grid of the scene moved by ``snap``, then moved by ``translate`` (exact)
+        x = np.asarray(x, np.float64) * scale
+        return (x + grid).astype(np.float32).astype(np.float64) - grid + move
+
     mats = [Material("matte", kd=[0.7, 0.7, 0.7])]
-    cam = Camera(np.array([0.3, 1.6, 3.4]) * scale, np.array([0.0, 0.35, 0.0]) * scale, fov=40,
-                 width=width, height=height)
-    light = Light(np.array([2.0, 3.0, 1.5]) * scale, np.full(3, 12.0) * scale ** 2)
-    return Scene(V, F, mats, 0, cam, lights=[light], max_depth=0, name=f"acne@{scale:g}")
+    cam = Camera(place([0.3, 1.6, 3.4]), place([0.0, 0.35, 0.0]), fov=40, width=width, height=height)
+    light = Light(place([2.0, 3.0, 1.5]), np.full(3, 12.0) * scale ** 2)
+    return Scene(place(V).astype(np.float32), F, mats, 0, cam, lights=[light], max_depth=0,
+                 name=f"acne@{scale:g}+{translate:g}")
 
 
 def render(scene: Scene, isect: str, prec: str, backend: str, tr: Tracer | None = None, table=None, row=None):
@@ -194,4 +212,32 @@ def case_shading(tr: Tracer, width: int = 32, engines=ENGINES) -> list[CaseTable
     table.notes.append(f"NaN values in {counter['images']} images: {counter['nan']}; infinite values: "
                        f"{counter['inf']}.")
     table.nan = counter["nan"] + counter["inf"]
+    return [table]
+
+
+def case_moved(tr: Tracer, width: int = 64, scales=MOVED_SCALES, translations=MOVED_TRANSLATIONS,
+               engines=ENGINES) -> list[CaseTable]:
+    from .metrics import off_pixel_fraction
+    table = CaseTable("moved", "Images of a scaled or moved scene against the scene in place",
+                  "Fraction of pixels off by more than 1/255 (sRGB) between the acne scene (a unit-size "
+                  "sphere on a floor) scaled by s (light intensity by s^2) or moved by T (1, -0.7, 0.4), "
+                  "and the same engine's image of the scene in place. The moved scene's coordinates are "
+                  "first rounded to the float32 values they take there, and the scene in place is that "
+                  "very geometry moved back (exactly): only the arithmetic at large coordinates differs, "
+                  "hit points and the offsets of secondary rays (target <= 0.1%).", unit="fps")
+    height = width * 3 // 4
+    columns = [(f"s={x:.0e}", x, 0.0) for x in scales] + [(f"T={x:.0e}", 1.0, x) for x in translations]
+    for isect, prec in engines:
+        row = engine_label(isect, prec)
+        for col, scale, move in columns:
+            try:
+                ref = render(acne_scene(1.0, width, height, 0.0, snap=move), isect, prec, tr.backend)
+                img = render(acne_scene(scale, width, height, move), isect, prec, tr.backend, tr, table, row)
+            except ValueError as e:
+                if prec != "fp16" or "float16" not in str(e):
+                    raise
+                table.set(row, col, "beyond fp16 range")
+                continue
+            table.nan += int(np.count_nonzero(~np.isfinite(img)))
+            table.set(row, col, off_pixel_fraction(img, ref))
     return [table]

@@ -27,7 +27,7 @@ from harness import mitsuba_ref as mr  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = scene_paths()
-VARIANTS = tuple(getattr(getattr(gridrt, "variants", None), "NAMES", ()))
+VARIANTS = tuple(gridrt.variants.NAMES)
 WIDTH = 96
 BACKEND = os.environ.get("GRIDRT_GATE_BACKEND", "llvm")
 MI_VARIANT = mr.MITSUBA_VARIANTS[BACKEND]
@@ -92,6 +92,18 @@ def test_gate_passes_for_every_structure(path, structure):
     result = gate.check(img, ref, hits, aov, variant=variant)
     if not result.passed:
         pytest.fail(_report(result, _stem(path), f"{variant}-{structure}", img, ref))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("path", SCENES, ids=_stem)
+def test_no_pixel_is_nan_or_infinite(path, variant):
+    """Regression: fp64 rendered tree_glass at 128x96 with one pixel at -inf, (row 72, col 98):
+    Dr.Jit 1.5's Float64 dr.power returned -inf for a Phong term (R.V)^120 near 6e-309."""
+    w, h = size_at_width(path, 128)
+    img, _ = render_gridrt(load_scene(path, width=w, height=h), variant)
+    bad = np.argwhere(~np.isfinite(img))
+    assert len(bad) == 0, f"{len(bad)} non-finite values, first at (row, col, channel) {tuple(bad[0])}"
 
 
 # ---------------------------------------------------------------------------------------------

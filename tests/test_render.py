@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import gridrt
-from gridrt import Material, Renderer
+from gridrt import Material, Renderer, offset
 from gridrt.variants import NAMES as VARIANTS
 from harness import shapes
 
@@ -66,9 +66,11 @@ def test_glass_slab_displacement(variant):
     assert np.all(green ^ red)
     edge = x0[np.argmax(green)]                            # first ray landing on the green side
     assert not green[0] and green[-1]
-    # Each secondary ray starts 1e-4 (1 + max|p|) off the surface, which moves the landing point by
-    # about that times tan(theta) per interface (~2e-4 here); a wrong ior (1.4) would move it by 1.4e-2.
-    assert abs(edge - predicted_edge) < (5e-4 if variant != "fp16" else 2e-3)
+    # Each secondary ray starts OFFSET_ULPS float spacings of the slab's size (100) off the surface
+    # (4.9e-4, float32 spacings in every precision), which moves the landing point by less than that
+    # per interface; the rays are 1e-4 apart; a wrong ior (1.4) would move it by 1.4e-2.
+    eps = offset.OFFSET_ULPS * 2.0 ** (6 - offset.SPACING_BITS)
+    assert abs(edge - predicted_edge) < max(1e-4 + 2 * eps, 5e-4 if variant != "fp16" else 2e-3)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)

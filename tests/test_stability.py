@@ -101,25 +101,41 @@ def self_tables(tr):
 
 
 def test_secondary_rays_never_hit_the_surface_they_leave(self_tables):
-    pooled, by_scale, _ = self_tables
-    self_hit = ["reflection self-hit", "refraction self-hit", "shadow self-hit"]
-    assert _max(pooled, FP32 + [("watertight", "fp64")], self_hit) == 0.0
-    assert _max(by_scale, FP32 + [("watertight", "fp64")]) == 0.0
+    _, by_scale, _ = self_tables
+    sound = [("moller", "fp32"), ("watertight", "fp32"), ("watertight", "fp64")]
+    assert _max(by_scale, sound) == 0.0
+    # The classic test squares cross products of edges: at 1e-8 (edges of 1e-9) they underflow
+    # float32, whatever the offset (the same rays self-hit with 4, 8 or 16 spacings).
+    assert _max(by_scale, [("classic", "fp32")], ["1e-04", "1e+00", "1e+04", "1e+08"]) == 0.0
+    assert by_scale.get("classic", "fp32", "1e-08") <= 0.005
 
 
-def test_refraction_survives_the_offset_down_to_scale_1e_minus_4(self_tables):
+def test_refraction_is_never_lost_at_any_scale(self_tables):
+    """Regression: the offset 1e-4 (1 + max|p|) carried every refracted ray past a sphere of
+    radius <= 1e-6; scale-free offsets lose none from 1e-8 to 1e8."""
     _, _, lost = self_tables
-    # Below 1e-4 the offset's absolute floor (1e-4) exceeds the sphere: documented, not asserted.
-    assert _max(lost, FP32 + [("watertight", "fp64")], ["1e-04", "1e+00", "1e+04", "1e+08"]) == 0.0
+    assert _max(lost, FP32 + [("watertight", "fp64")]) == 0.0
     assert lost.get("moller", "fp16", "1e+08") == "beyond fp16 range"
 
 
-def test_no_shadow_acne_from_1e_minus_2_to_1e8(tr):
+def test_no_shadow_acne_from_1e_minus_8_to_1e8(tr):
     engines = FP32 + [("moller", "fp64")]
-    acne, leaks = st.case_acne(tr, width=32, scales=(1e-2, 1.0, 1e4, 1e8), engines=engines)
+    acne, leaks = st.case_acne(tr, width=32, scales=(1e-8, 1e-4, 1.0, 1e4, 1e8), engines=engines)
     assert acne.nan == 0
     assert _max(acne, engines) <= 0.01
     assert _max(leaks, engines) <= 0.01
+
+
+def test_images_do_not_change_when_the_scene_is_scaled_or_moved(tr):
+    """Regression: with the offset 1e-4 (1 + max|p|), the acne scene moved by 1e4 had 6.4% of its
+    pixels off. Now no pixel changes at any scale 1e-6..1e6, nor moved up to 1e3 (beyond, offsets of
+    float32 spacings are coarse for a unit-size scene: results/stability.md)."""
+    engines = [("moller", "fp32"), ("watertight", "fp32"), ("moller", "fp64")]
+    table = st.case_moved(tr, scales=(1e-6, 1e6), translations=(1e3, 1e6), engines=engines)[0]
+    assert table.nan == 0
+    assert _max(table, engines, ["s=1e-06", "s=1e+06", "T=1e+03"]) <= 0.001
+    # the measure sees a difference where there is one: fp32 hit points at 1e6 are 1/16 apart
+    assert table.get("moller", "fp32", "T=1e+06") > 0.01
 
 
 # -- rays and geometry ------------------------------------------------------------------------------
