@@ -408,7 +408,8 @@ def table_viii(p, store, plat, backend) -> Table:
     notes = _header(p, plat, backend) + [
         "Each variant at the scene's best grid as we measured it (Table VII's sweep), the three timed frame by "
         "frame in turn (so ours_rt_gpu_ii_fps is a new measurement, not Table VII's), all three frozen (each "
-        "frame replays its recorded kernels). gpu: global-memory gathers, opaque constants; gpu-ml: textures "
+        "frame replays its recorded kernels; records made before texture variants froze carry no freezing "
+        "state, and there gpu alone was frozen: compare them on kernel fps). gpu: global-memory gathers, opaque constants; gpu-ml: textures "
         "and literal constants; gpu-ii: gpu-ml with the Möller-Trumbore test. " + _res_note(p, PRI),
         "ours_rt_*_fps from the median wall time per frame, ours_kernel_* from the median summed kernel time. "
         f"The ratios ours_ml_over_gpu and ours_ii_over_ml are taken on ours_basis: wall fps where all three "
@@ -573,7 +574,7 @@ def table_speed(p, store, plat, backend) -> Table:
         "is in a numpy array (Mitsuba's includes its sampler and film development). Mitsuba frozen: its render "
         "recorded once with dr.freeze, the integrator an input, and replayed (its image checked to equal the "
         "traced one bit for bit); traced: anew every frame. gridrt_frozen: whether gridrt's frames were frozen "
-        "(they are but for CUDA texture variants); compare like with like. gridrt at race_grid: the best grid of our sweep where the scene has one, "
+        "(every variant is, CUDA texture variants unless GRIDRT_FREEZE_CUDA_TEXTURES=0); compare like with like. gridrt at race_grid: the best grid of our sweep where the scene has one, "
         "else the scene file's. gridrt_fps_scene_grid: gpu-ii at the scene file's grid (the paper's best), "
         "measured on its own.",
         "Primary hits at the scene file's grid: gridrt's moller intersector (HitQuery.run, which traces its Dr.Jit "
