@@ -25,7 +25,7 @@ import drjit as dr
 
 from . import intersectors as isect
 from .kdtree import LEAF, KdTree
-from .traverse import INVALID, SAME_CROSSING, TESTS_PER_ITERATION, Traverser
+from .traverse import INVALID, SAME_CROSSING, TESTS_PER_ITERATION, Traverser, hit_bounds
 
 
 NODE_STEPS = {"llvm": 2, "cuda": 2}
@@ -245,7 +245,7 @@ class KdTraverser:
         m, F = self.t.m, self.t.Float
         ray = self.isect.prepare(o, d)
         inv = dr.rcp(d)
-        lo_t, hi_t = F(tmin), dr.minimum(F(tmax), dr.largest(F))   # as Traverser._bounds
+        lo_t, hi_t = hit_bounds(F, tmin, tmax)
         st = self._start(o, d, tmin, tmax, active)
         stack = self._stack()
         best_t = F(dr.inf)
@@ -284,7 +284,7 @@ class KdTraverser:
         m, F = self.t.m, self.t.Float
         ray = self.isect.prepare(o, d)
         inv = dr.rcp(d)
-        lo_t, hi_t = F(tmin), dr.minimum(F(tmax), dr.largest(F))   # as Traverser._bounds
+        lo_t, hi_t = hit_bounds(F, tmin, tmax)
         st = self._start(o, d, tmin, tmax, active)
         stack = self._stack()
         blocked = m.Bool(False)
@@ -330,7 +330,7 @@ class KdTraverser:
         V64 = dr.float64_array_t(self.t.Vec3)
         ray = self.isect.prepare(o, d)
         inv = dr.rcp(d)
-        lo_t, hi_t = F(tmin), dr.minimum(F(tmax), dr.largest(F))   # as Traverser._bounds
+        lo_t, hi_t = hit_bounds(F, tmin, tmax)
         st = self._start(o, d, tmin, tmax, active)
         stack = self._stack()
         while st.search:

@@ -35,6 +35,13 @@ SAME_CROSSING = 1e-6
 """Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
 
 
+def hit_bounds(F, tmin, tmax):
+    """The [tmin, tmax] hits are tested against, as Floats of type F (every structure's queries).
+    tmax is capped at the largest finite value: a distance that overflowed to inf is no hit (else
+    'any' would see a hit that 'first', which wants t below its best so far, cannot)."""
+    return F(tmin), dr.minimum(F(tmax), dr.largest(F))
+
+
 @dataclass
 class GridConstants:
     """Grid geometry as kernel values: Python floats become literals, opaque arrays parameters.
@@ -153,11 +160,7 @@ class Traverser:
         return (ok, F(tmin), F(tmax), m.Array3i(*cell), V(*tnext), V(*tdelta), m.Array3i(*step), F(t0))
 
     def _bounds(self, tmin, tmax):
-        """The [tmin, tmax] hits are tested against, as Floats. tmax is capped at the largest finite
-        value: a distance that overflowed to inf is no hit (else 'any' would see a hit that 'first',
-        which wants t below its best so far, cannot)."""
-        F = self.t.Float
-        return F(tmin), dr.minimum(F(tmax), dr.largest(F))
+        return hit_bounds(self.t.Float, tmin, tmax)
 
     def _cell_index(self, c):
         nx, ny = self.gc.res[0], self.gc.res[1]
