@@ -140,7 +140,7 @@ class KdTraverser:
         return self.t.m.Bool(active) & finite & (t0 <= t1), self.t.Float(t0), self.t.Float(t1)
 
     def _start(self, o, d, tmin, tmax, active):
-        m, F = self.t.m, self.t.Float
+        m = self.t.m
         ok, t0, t1 = self._box(o, d, tmin, tmax, active)
         z = m.UInt32(0)
         return _State(ok, m.UInt32(0), t0, t1, z, z, m.Bool(False), m.UInt32(0))
@@ -159,7 +159,6 @@ class KdTraverser:
         level to the child it meets first, pushing the other where the ray crosses both (the same
         split distance ends the near interval and starts the far one).
         """
-        m, F = self.t.m, self.t.Float
         snode, stn, stf = stack
         go = st.search & (st.k >= st.end)
         leave = go & st.at_leaf
@@ -325,7 +324,7 @@ class KdTraverser:
         its point, rebuilt from the triangle in double precision (not from the ray's rounded t),
         lies in this leaf (``_leaf_of``), so a triangle in several leaves is counted once.
         ``visit`` may clear ``acc.alive`` to stop a lane (transmittance at 0). Returns acc."""
-        m, F = self.t.m, self.t.Float
+        F = self.t.Float
         F64 = dr.float64_array_t(F)
         V64 = dr.float64_array_t(self.t.Vec3)
         ray = self.isect.prepare(o, d)

@@ -269,7 +269,7 @@ class Traverser:
     @dr.syntax
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
         """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool. One loop, as ``closest``."""
-        m, F = self.t.m, self.t.Float
+        m = self.t.m
         ray = self.isect.prepare(o, d)
         search, t0, t1, cell, tnext, tdelta, step, tbase = self._setup(o, d, tmin, tmax, active)
         lo_t, hi_t = self._bounds(tmin, tmax)

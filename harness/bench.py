@@ -142,8 +142,8 @@ def hit_rates(scene, backend: str, frames: int, warmup: int, sizes=((640, 480),)
         ray = mref.device_rays(o, d)
 
         def gr():
-            h = q.run(O, D)
-            dr.eval(h.hit, h.t, h.tri, h.u, h.v)
+            hits = q.run(O, D)
+            dr.eval(hits.hit, hits.t, hits.tri, hits.u, hits.v)
             dr.sync_thread()
 
         def mt():
