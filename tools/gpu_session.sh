@@ -33,6 +33,7 @@ paper_scenes=$(for s in Pri_I Pri_II Pri_III Pri_IV Pri_V Dist_I Dist_II Dist_II
   printf 'scenes/%s.toml ' "$s"; done)
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$work/gpu.txt"
 nproc > "$work/cpus.txt"
+(command -v ncu nsys; ncu --version) > "$work/profilers.txt" 2>&1
 # in order of what matters most
 # Can frames that read hardware textures be frozen? If gridrt's own check fails, texture variants
 # are traced anew for the rest of the session (and the logs say so).
@@ -41,12 +42,16 @@ if ! step probe-gridrt 90 python3 tools/probe_texture_freeze.py --backend cuda -
   echo "   texture frames not frozen in this session: GRIDRT_FREEZE_CUDA_TEXTURES=0"
   export GRIDRT_FREEZE_CUDA_TEXTURES=0
 fi
+# every variant on every paper scene at the paper's resolution: frame against kernel time
+step variants 150 python3 benchmarks/bench_variants.py --scene $paper_scenes --frames 20 --json "$work/variants.json"
 step bench 200 python3 -m harness bench --backend cuda --variant gpu --frames 10 --json "$work/bench.json"
+# HitQuery: frozen wall per call against kernel time for 1.2M rays on the device (target <= 1.2x),
+# watertight against moller; then CUDA arrays in and out (Dr.Jit, DLPack, __cuda_array_interface__)
+step query 60 python3 benchmarks/bench_query.py --backend cuda --out "$work/query.cuda.txt"
+step query_arrays 30 python3 tools/check_query_cuda.py --out "$work/query_arrays.cuda.txt"
 # each acceleration structure (gridrt.structures) beside OptiX on the paper and stress scenes, in turn:
 # build ms, MiB, closest-hit Mrays/s, Whitted fps (gpu variant, frozen) -> structures/tables/structures.*.cuda.*
 step structures 150 python3 -m harness structures --backend cuda --scale 1 --frames 10 --results "$work/structures"
-# every variant on every paper scene at the paper's resolution: frame against kernel time
-step variants 150 python3 benchmarks/bench_variants.py --scene $paper_scenes --frames 20 --json "$work/variants.json"
 # what limits the kernels: registers and spills from the driver, the PTX's instruction mix
 step resources 60 python3 tools/kernel_resources.py --scene Pri_V Bunny Dragon --variant gpu gpu-ml gpu-ii
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
@@ -60,10 +65,6 @@ step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
 # a small ablation in-process, through `--cluster local` (one worker per card), in-process again:
 # same keys and images, fps within the serial runs' noise (needs dask and distributed in .whl)
 step cluster 150 python3 tools/cluster_check.py --backend cuda --out "$work/cluster" --json "$work/cluster.json"
-# HitQuery: frozen wall per call against kernel time for 1.2M rays on the device (target <= 1.2x),
-# watertight against moller; then CUDA arrays in and out (Dr.Jit, DLPack, __cuda_array_interface__)
-step query 60 python3 benchmarks/bench_query.py --backend cuda --out "$work/query.cuda.txt"
-step query_arrays 30 python3 tools/check_query_cuda.py --out "$work/query_arrays.cuda.txt"
 # the memory budget on the card (gridrt.memory), and a frame past it refused in one line (exit 2)
 step memory 30 sh -c 'python3 -c "from gridrt import memory; print(memory.budget(\"cuda\"))";
   python3 -m gridrt.cli render scenes/Pri_I.toml -o "$0/big.png" --width 20000 --height 20000 --backend cuda;
