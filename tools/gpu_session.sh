@@ -16,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip count validate backends grid_device cluster query query_arrays memory} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip tests tiles count validate backends grid_device cluster query query_arrays memory} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -57,6 +57,10 @@ step resources 60 python3 tools/kernel_resources.py --scene Pri_V Bunny Dragon -
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
   --skip both --json "$work/hits.json"
 step skip 80 python3 benchmarks/bench_traversal.py --backend cuda --frames 10
+# the kernel levers of issue 12, each on against off in one run: two triangle tests per iteration,
+# primary rays in 4-row strips against row order
+step tests 80 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob tests --frames 10
+step tiles 60 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob tiles --frames 10
 step compact 80 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob compact --frames 10
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
