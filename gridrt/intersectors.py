@@ -97,10 +97,13 @@ def watertight(ray: WatertightRay, v0, v1, v2, tmin, tmax):
     if dr.hint(dr.type_v(Float) != dr.VarType.Float64, mode="scalar"):
         # An exactly-zero edge function is ambiguous in single precision: redo it in double.
         F64 = dr.float64_array_t(Float)
+        # A branch, not a select: a packet or a warp skips the double arithmetic unless one of
+        # its lanes needs it (rare), where a select would compute it on every test.
         redo = (uu == 0) | (vv == 0) | (ww == 0)
-        uu = dr.select(redo, Float(F64(cx) * F64(by) - F64(cy) * F64(bx)), uu)
-        vv = dr.select(redo, Float(F64(ax) * F64(cy) - F64(ay) * F64(cx)), vv)
-        ww = dr.select(redo, Float(F64(bx) * F64(ay) - F64(by) * F64(ax)), ww)
+        if redo:
+            uu = Float(F64(cx) * F64(by) - F64(cy) * F64(bx))
+            vv = Float(F64(ax) * F64(cy) - F64(ay) * F64(cx))
+            ww = Float(F64(bx) * F64(ay) - F64(by) * F64(ax))
     outside = ((uu < 0) | (vv < 0) | (ww < 0)) & ((uu > 0) | (vv > 0) | (ww > 0))
     det = uu + vv + ww
     inv = dr.rcp(det)
