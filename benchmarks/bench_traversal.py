@@ -4,17 +4,18 @@
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
-two triangle tests per loop iteration against one (``traverse.TESTS_PER_ITERATION``); ``aligned``,
-storage arrays on 64-byte boundaries (``layout._aligned``) against arrays 4 bytes off them, which
-the LLVM backend reads with one gather per record component instead of packet loads; ``tiles``,
-primary rays in strips of ``render.TILE_ROWS`` rows against plain row order (frames only: a
+two triangle tests per loop iteration against one (``tests_per_iteration``); ``aligned``, storage
+arrays on 64-byte boundaries (``layout._aligned``) against arrays 4 bytes off them, which the LLVM
+backend reads with one gather per record component instead of packet loads; ``tiles``, primary rays
+in strips of ``render.TILE_ROWS`` rows against plain row order (``tile_rows=1``; frames only: a
 ``HitQuery`` traces rays in the order it is given them); ``compact``, the ray list as a wavefront of
 compacted shadow and secondary rays against one kernel (``Renderer(compact=...)``; frames only);
 ``block``, Dr.Jit's LLVM block size (lanes per task of its thread pool) at
-``gridrt.backend.LLVM_BLOCK_SIZE``, which frames set around their launches, against Dr.Jit's
-default (the hit rates set it around each call, as a ``HitQuery`` does not set it itself); ``threads``, Dr.Jit's thread
-pool at ``THREADS_ON`` workers against its default (one per core; ``dr.set_thread_count``, set
-around every call, outside the time taken).
+``gridrt.backend.LLVM_BLOCK_SIZE``, which frames set around their launches
+(``Renderer(llvm_block_size=...)``), against Dr.Jit's default (the hit rates set it around each
+call, as a ``HitQuery`` does not set it itself); ``threads``, Dr.Jit's thread pool at ``THREADS_ON``
+workers against its default (one per core; ``dr.set_thread_count``, set around every call, outside
+the time taken).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
@@ -60,43 +61,36 @@ def thread_count(n: int):
         dr.set_thread_count(old)
 
 
-@contextlib.contextmanager
-def block_size(on: bool):
-    """gridrt's LLVM block size (on) or Dr.Jit's default (off), for frames (which set it around
-    their launches from ``gridrt.backend.LLVM_BLOCK_SIZE``) and for the hit rates' bare calls."""
-    from gridrt import backend
-    size = backend.LLVM_BLOCK_SIZE if on else None
-    with mock.patch.object(backend, "LLVM_BLOCK_SIZE", size), backend.llvm_block_size(size):
-        yield
-
-
-def knob(name: str, on: bool, backend: str):
-    """(context manager, Renderer/HitQuery keyword arguments) with the knob set.
+def knob(name: str, on: bool, backend: str, frames: bool = True):
+    """(context manager, Renderer (frames) or HitQuery keyword arguments) with the knob set.
 
     Module settings are read when a renderer or query is built or first traced, so build and
     render once inside the context."""
-    from gridrt import layout, render, traverse
+    from gridrt import backend as gbackend
+    from gridrt import layout
     if name == "skip":
         return contextlib.nullcontext(), {"skip_empty": on}
     if name == "compact":
         return contextlib.nullcontext(), {"compact": on}
+    if name == "tests":
+        return contextlib.nullcontext(), {"tests_per_iteration": 2 if on else 1}
     if name == "block":
-        return block_size(on), {}
+        size = gbackend.LLVM_BLOCK_SIZE if on else None
+        # a frame sets its block size around its own launches; a HitQuery's bare calls do not
+        return (contextlib.nullcontext(), {"llvm_block_size": size}) if frames else (gbackend.llvm_block_size(size), {})
     if name == "threads":
         return (thread_count(THREADS_ON) if on else contextlib.nullcontext()), {}
-    if name == "tests":
-        return mock.patch.dict(traverse.TESTS_PER_ITERATION, {backend: 2 if on else 1}), {}
     if on:  # the other knobs are on in the tracer as it stands
         return contextlib.nullcontext(), {}
     if name == "aligned":
         aligned = layout._aligned
         return mock.patch.object(layout, "_aligned", lambda a, dtype, align=64: _misaligned(aligned(a, dtype, align))), {}
-    return mock.patch.object(render, "TILE_ROWS", 1), {}
+    return contextlib.nullcontext(), {"tile_rows": 1}
 
 
-def per_call(name: str, on: bool, backend: str):
+def per_call(name: str, on: bool, backend: str, frames: bool):
     """The knob's setting for one timed call (a no-op for knobs set when building)."""
-    return knob(name, on, backend)[0] if name in PER_CALL else contextlib.nullcontext()
+    return knob(name, on, backend, frames)[0] if name in PER_CALL else contextlib.nullcontext()
 
 
 def _misaligned(a: np.ndarray) -> np.ndarray:
@@ -121,7 +115,7 @@ def frames(scene, variant, backend, protocol, name):
 
     def render(on):
         def run():
-            with per_call(name, on, backend):
+            with per_call(name, on, backend, frames=True):
                 images[on] = rs[on].render()
             return {"wall": rs[on].stats["frame_seconds"], "kernel": rs[on].stats["kernel_seconds"]}
         return run
@@ -137,14 +131,14 @@ def hit_rates(scene, backend, repeats, name):
     o, d = scene.camera.primary_rays()
     qs = {}
     for on in (False, True):
-        setting, kw = knob(name, on, backend)
+        setting, kw = knob(name, on, backend, frames=False)
         with setting:
             qs[on] = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend, **kw)
     O, D = qs[True].device_rays(o, d)
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):
         for on, q in qs.items():
-            with per_call(name, on, backend):  # set outside the time taken
+            with per_call(name, on, backend, frames=False):  # set outside the time taken
                 t0 = time.perf_counter()
                 res = q.traverser.closest(O, D)
                 dr.eval(res)

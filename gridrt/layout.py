@@ -123,9 +123,11 @@ class Storage(Protocol):
     ``i`` is a triangle id, ``c`` a cell index, ``k`` a position in the reference list, ``mid`` a
     material id (UInt32 arrays); ``active`` masks the lanes that fetch. Implementations are Dr.Jit
     PyTrees whose members hold every device array they read, so that they can be passed into
-    frozen functions; ``bytes`` is their device size.
+    frozen functions; ``bytes`` is their device size; ``textures``: whether it reads ``dr.Texture``
+    objects (hardware textures on CUDA, whose freezing ``gridrt.assembly.Assembly.freezes`` rules).
     """
     kind: ClassVar[str]
+    textures: ClassVar[bool]
     t: Types
     bytes: int
 
@@ -158,6 +160,7 @@ Their types depend on the backend and the precision, so ``DRJIT_STRUCT`` declare
 class GatherStorage:
     """Scene and grid as flat device arrays read with ``dr.gather`` (RT(GPU))."""
     kind = "gather"
+    textures = False
     DRJIT_STRUCT = dict.fromkeys(_DEVICE_FIELDS, object)
 
     def __init__(self, scene: Scene, grid: Grid, types: Types):
@@ -219,6 +222,7 @@ migrated texture's is released; ``tools/probe_texture_freeze.py`` checks both on
 class TextureStorage:
     """Scene and grid in 2D textures with nearest filtering (RT(GPU-ml))."""
     kind = "texture"
+    textures = True
     DRJIT_STRUCT = dict.fromkeys(_DEVICE_FIELDS, object)
 
     def __init__(self, scene: Scene, grid: Grid, types: Types, use_accel: bool = True):

@@ -17,6 +17,7 @@ from . import arrays
 from . import backend as _backend
 from . import intersectors as isect
 from . import memory
+from .assembly import TriangleSoup, assemble
 from .memory import MemoryBudgetError
 from .scene import Scene
 
@@ -130,44 +131,38 @@ class HitQuery:
     'cuda' | None; precision: 'fp16' | 'fp32' | 'fp64'; storage: a name of
     ``gridrt.layout.STORAGES``; skip_empty: see ``Traverser``; freeze: replay a recorded kernel
     on calls with the same ray count, mode and options (False: trace every call); structure: a
-    name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; 'auto' fits every one).
+    name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; 'auto' fits every one);
+    grid_build: where the uniform grid is built, one of ``gridrt.assembly.GRID_BUILDS`` (the same
+    grid either way); tests_per_iteration: triangle tests per traversal loop iteration (None: the
+    backend's ``gridrt.traverse.TESTS_PER_ITERATION``). Grid, storage and traverser come from
+    ``gridrt.assembly.assemble``, as a ``Renderer``'s do.
     """
 
     def __init__(self, scene_or_vf, intersector=isect.DEFAULT, grid="auto", backend=None, precision="fp32",
-                 storage="gather", skip_empty=None, freeze=True, structure="uniform"):
-        from . import structures
-        from .layout import STORAGES, Types
-        from .scene import Material
-        from .traverse import TESTS_PER_ITERATION
-
+                 storage="gather", skip_empty=None, freeze=True, structure="uniform", *, grid_build="host",
+                 tests_per_iteration=None):
         v, f, scene = _geometry(scene_or_vf)
-        isect.get(intersector)
-        if not isinstance(storage, str) or storage not in STORAGES:
-            raise ValueError(f"unknown storage {storage!r}; choose one of {', '.join(STORAGES)}")
         self.backend = _backend.resolve(backend)
         self.m = _backend.array_module(self.backend)
-        self.types = Types.of(self.m, precision)
         self.precision = precision
         self.intersector = intersector
-        self.structure = structures.get(structure)
-        self.grid = self.structure.build(v, f, grid, 2**31)
-        if scene is None:
-            # Storage wants materials; a plain triangle soup is opaque.
-            from .scene import Camera
-            scene = Scene(np.asarray(v, np.float32), np.asarray(f, np.int32), [Material()], 0,
-                          Camera([0, 0, 1], [0, 0, 0]), grid=1)
-        self.storage = STORAGES[storage](scene, self.grid, self.types)
-        self.skip_empty = skip_empty
-        self._per_iteration = TESTS_PER_ITERATION[self.backend]
-        self.accel = self.structure.device(self.grid, self.types)
-        self._opaque_grid = self.structure.opaque(self.grid, self.types)
-        self.traverser = self.structure.traverser(self.storage, self.accel, self.grid, self.types, self._opaque_grid,
-                                                  intersector, skip_empty, self._per_iteration)
-        # As frames: CUDA hardware textures freeze unless GRIDRT_FREEZE_CUDA_TEXTURES=0 (gridrt.render).
-        from .render import FREEZE_CUDA_TEXTURES
-        self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not (self.backend == "cuda" and storage == "texture"))
+        # A bare soup is stored as float32 but its grid built from the caller's coordinates.
+        self.assembly = asm = assemble(scene if scene is not None else TriangleSoup(v, f), self.backend, precision,
+                                       storage, intersector, structure, grid, skip_empty=skip_empty,
+                                       tests_per_iteration=tests_per_iteration, grid_build=grid_build,
+                                       grid_vertices=v)
+        self.traverser = asm.traverser()
+        self.frozen = asm.freezes(freeze)
         self._kernel = dr.freeze(self._trace, limit=16, warn_after=10**6) if self.frozen else self._trace
         self._recorded = set()
+
+    # The assembly's parts, by the names callers know them.
+    types = property(lambda self: self.assembly.types, doc="``gridrt.layout.Types`` of the query")
+    grid = property(lambda self: self.assembly.built, doc="the built structure (a ``gridrt.grid.Grid``, ...)")
+    storage = property(lambda self: self.assembly.storage, doc="the device storage (``gridrt.layout``)")
+    accel = property(lambda self: self.assembly.accel, doc="the structure's own device arrays, or None")
+    structure = property(lambda self: self.assembly.structure, doc="the ``gridrt.structures.Structure``")
+    skip_empty = property(lambda self: self.assembly.skip_empty)
 
     # -- rays in ---------------------------------------------------------------------------------
     def device_rays(self, origins, directions):
@@ -261,7 +256,7 @@ class HitQuery:
         if n == 0:
             out = self._empty(mode, max_hits, normals, points)
         else:
-            inputs = {"o": o, "d": d, "tmin": lo, "tmax": hi, "storage": self.storage, "grid": self._opaque_grid,
+            inputs = {"o": o, "d": d, "tmin": lo, "tmax": hi, "storage": self.storage, "grid": self.assembly.opaque,
                       "accel": self.accel,
                       "n": n, "mode": mode, "max_hits": max_hits, "normals": normals, "points": points}
             out = self._call(inputs)
@@ -292,8 +287,7 @@ class HitQuery:
         t, m = self.types, self.m
         F, I = t.Float, m.Int32
         storage = inputs["storage"]
-        tr = self.structure.traverser(storage, inputs["accel"], self.grid, t, inputs["grid"], self.intersector,
-                                      self.skip_empty, self._per_iteration)
+        tr = self.assembly.traverser(storage, inputs["accel"], inputs["grid"])
         O, D = self._vec3(inputs["o"]), self._vec3(inputs["d"])
         tmin, tmax = inputs["tmin"], inputs["tmax"]
         ok = ~(dr.isnan(tmin) | dr.isnan(tmax))

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import gc
-import os
 import time
 
 import drjit as dr
@@ -11,20 +10,16 @@ import numpy as np
 from . import backend as _backend
 from . import structures as _structures
 from . import variants as _variants
-from .layout import STORAGES, Storage, Types
+from .assembly import assemble
+from .layout import Storage
 from .memory import check_frame
 from .scene import Scene
-from .traverse import INVALID, TESTS_PER_ITERATION
+from .traverse import INVALID
 from .whitted import Shader
-
-FREEZE_CUDA_TEXTURES = os.environ.get("GRIDRT_FREEZE_CUDA_TEXTURES", "1") != "0"
-"""Freeze frames that read CUDA hardware textures too (the storage, textures included, is an input
-of the frozen frame). ``GRIDRT_FREEZE_CUDA_TEXTURES=0`` traces such frames anew each frame instead,
-for a Dr.Jit whose replay of hardware textures fails (``tools/probe_texture_freeze.py`` tells)."""
 
 TILE_ROWS = 4
 """Primary rays go down strips this many rows high, so 16 (32) consecutive lanes trace a 4x4 (8x4)
-tile of pixels: an AVX-512 packet (a CUDA warp)."""
+tile of pixels: an AVX-512 packet (a CUDA warp). ``Renderer(tile_rows=...)`` overrides it."""
 
 
 class FrameInputs:
@@ -38,6 +33,12 @@ class FrameInputs:
 
     def __init__(self, storage: Storage | None = None, opaque: dict | None = None, accel=None):
         self.storage, self.opaque, self.accel = storage, opaque, accel
+
+
+def _whole(value) -> bool:
+    """Whether value is an integer >= 1 (numpy's too; not a bool)."""
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, np.integer)) and value >= 1
+
 
 COMPACT_BY_BACKEND = {"llvm": False, "cuda": False}
 """Whether frames trace the ray list as a compacted wavefront (``Shader._trace_compacted``)."""
@@ -53,7 +54,12 @@ class Renderer:
     backend's default, ``gridrt.traverse.SKIP_EMPTY_BY_BACKEND``); compact: trace the ray list as a
     wavefront of compacted shadow and secondary rays (the same image; None: ``COMPACT_BY_BACKEND``);
     structure: a name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; the scene's grid is
-    the uniform grid's).
+    the uniform grid's); grid_build: where the uniform grid is built, one of
+    ``gridrt.assembly.GRID_BUILDS`` (the same grid either way); tile_rows: rows of a strip of
+    primary rays (``TILE_ROWS``); tests_per_iteration: triangle tests per traversal loop iteration
+    (None: the backend's ``gridrt.traverse.TESTS_PER_ITERATION``); llvm_block_size: lanes per task
+    of Dr.Jit's LLVM thread pool while a frame runs (``gridrt.backend.LLVM_BLOCK_SIZE``; None:
+    Dr.Jit's default).
 
     ``render()`` returns (H, W, 3) float32 linear RGB. ``stats`` holds build seconds, the last
     frame's wall and kernel seconds, and (after ``count_rays()``, or any ray-tree frame) the rays
@@ -61,7 +67,9 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
-                 spp=None, freeze=True, skip_empty=None, compact=None, structure="uniform"):
+                 spp=None, freeze=True, skip_empty=None, compact=None, structure="uniform", *,
+                 grid_build="host", tile_rows=TILE_ROWS, tests_per_iteration=None,
+                 llvm_block_size=_backend.LLVM_BLOCK_SIZE):
         if not isinstance(scene, Scene):
             raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -71,51 +79,56 @@ class Renderer:
                                         f"not {backend!r}")
         self.backend = _backend.resolve(self.variant.backend or backend)
         spp = scene.spp if spp is None else spp
-        if isinstance(spp, (bool, np.bool_)) or not isinstance(spp, (int, np.integer)) or spp < 1:
+        if not _whole(spp):
             raise ValueError(f"spp (samples per pixel axis) must be an integer >= 1, got {spp!r}")
         self.spp = int(spp)
+        if not _whole(tile_rows):
+            raise ValueError(f"tile_rows must be an integer >= 1, got {tile_rows!r}")
+        if llvm_block_size is not None and not _whole(llvm_block_size):
+            raise ValueError(f"llvm_block_size must be an integer >= 1 or None, got {llvm_block_size!r}")
         rays = scene.camera.width * scene.camera.height * self.spp ** 2
         if rays > 2**32 - 1:
             # Dr.Jit arrays hold fewer than 2^32 entries; it would fail deep inside a kernel launch.
             raise ValueError(f"{scene.camera.width}x{scene.camera.height} pixels at spp {self.spp} "
                              f"({self.spp ** 2} samples each) are {rays:,} rays per frame, more than the "
                              f"{2**32 - 1:,} one launch can hold; lower the resolution or spp")
-        m = _backend.array_module(self.backend)
-        self.types = Types.of(m, self.variant.precision)
         self.memory = check_frame(scene, scene.grid if grid is None else grid, self.spp, self.variant, self.backend)
-        t0 = time.perf_counter()
-        self.structure = _structures.get(structure)
-        spec = self.structure.scene_spec(scene.grid) if grid is None else grid
-        self.grid = self.structure.build(scene.vertices, scene.faces, spec, 2**31)
-        t1 = time.perf_counter()
-        self.storage = STORAGES[self.variant.storage](scene, self.grid, self.types)
-        accel = self.structure.device(self.grid, self.types)
+        kind = _structures.get(structure)
+        v = self.variant
+        self.assembly = asm = assemble(
+            scene, self.backend, v.precision, v.storage, v.intersector, kind,
+            kind.scene_spec(scene.grid) if grid is None else grid, opaque=not v.literals, skip_empty=skip_empty,
+            tests_per_iteration=tests_per_iteration, grid_build=grid_build)
         self.general = general
-        self.skip_empty = skip_empty
-        # Fixed now: frames that are traced anew (CUDA textures) must keep what the first one had.
-        self._per_iteration = TESTS_PER_ITERATION[self.backend]
-        self._tile_rows = TILE_ROWS
+        self._tile_rows = int(tile_rows)
+        self.llvm_block_size = None if llvm_block_size is None else int(llvm_block_size)
         self.compact = COMPACT_BY_BACKEND[self.backend] if compact is None else bool(compact)
+        t1 = time.perf_counter()
         opaque = None
-        if not self.variant.literals:
+        if not v.literals:
             V, F = self.types.Vec3, self.types.Float
             c = self._camera_values()
             cam = {k: dr.opaque(V, c[k]) for k in ("eye", "right", "up", "forward")}
             cam["inv_size"] = [dr.opaque(F, x) for x in c["inv_size"]]
-            opaque = {"grid": self.structure.opaque(self.grid, self.types),
-                      "shade": Shader.opaque(scene, self.types), "camera": cam}
-        self._inputs = FrameInputs(self.storage, opaque, accel)
+            opaque = {"grid": asm.opaque, "shade": Shader.opaque(scene, self.types), "camera": cam}
+        self._inputs = FrameInputs(asm.storage, opaque, asm.accel)
         dr.eval()
         dr.sync_thread()
         t2 = time.perf_counter()
-        self.stats = {"grid_seconds": t1 - t0, "upload_seconds": t2 - t1, "grid": self.grid.stats.as_dict(),
-                      "device_bytes": int(self.storage.bytes) + _structures.device_bytes(accel),
-                      "variant": self.variant.name, "structure": self.structure.name,
+        self.stats = {"grid_seconds": asm.build_seconds, "upload_seconds": asm.upload_seconds + (t2 - t1),
+                      "grid": self.grid.stats.as_dict(), "device_bytes": asm.device_bytes,
+                      "variant": v.name, "structure": kind.name,
                       "backend": self.backend, "features": Shader.compiled_features(scene, general)}
-        hw_textures = self.backend == "cuda" and self.variant.storage == "texture"
-        self.frozen = freeze and (FREEZE_CUDA_TEXTURES or not hw_textures)
+        self.frozen = asm.freezes(freeze)
         self._frame = dr.freeze(self._trace_frame) if self.frozen else self._trace_frame
         self._recorded = False
+
+    # The assembly's parts, by the names callers know them.
+    types = property(lambda self: self.assembly.types, doc="``gridrt.layout.Types`` of the variant")
+    grid = property(lambda self: self.assembly.built, doc="the built structure (a ``gridrt.grid.Grid``, ...)")
+    storage = property(lambda self: self.assembly.storage, doc="the device storage (``gridrt.layout``)")
+    structure = property(lambda self: self.assembly.structure, doc="the ``gridrt.structures.Structure``")
+    skip_empty = property(lambda self: self.assembly.skip_empty)
 
     @property
     def recordings(self) -> int:
@@ -130,9 +143,8 @@ class Renderer:
         """
         inputs = self._inputs if inputs is None else inputs
         opaque = inputs.opaque
-        traverser = self.structure.traverser(inputs.storage, inputs.accel, self.grid, self.types,
-                                             opaque and opaque["grid"], self.variant.intersector, self.skip_empty,
-                                             self._per_iteration)
+        traverser = self.assembly.traverser(inputs.storage, inputs.accel, opaque and opaque["grid"],
+                                            literal=opaque is None)
         return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general, compact=self.compact)
 
     def _camera_values(self) -> dict:
@@ -233,7 +245,7 @@ class Renderer:
 
     def render(self) -> np.ndarray:
         """One frame: (H, W, 3) float32 linear RGB."""
-        block = _backend.LLVM_BLOCK_SIZE if self.backend == "llvm" else None
+        block = self.llvm_block_size if self.backend == "llvm" else None
         with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True), _backend.llvm_block_size(block):
             dr.kernel_history()  # drop older entries
             t0 = time.perf_counter()

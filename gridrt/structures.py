@@ -53,6 +53,13 @@ class Structure:
     device: Callable       # (built, types) -> its arrays beside the storage (a PyTree, or None)
     traverser: Callable    # (storage, device, built, types, opaque | None, intersector, skip_empty,
     #                         per_iteration) -> Traversal
+    build_device: Callable | None = None  # (vertices, faces, spec, max_bytes, backend) -> built, on the
+    #                                       device (``gridrt.assembly.GRID_BUILDS``); None: host only
+
+
+def _build_grid_device(vertices, faces, spec, max_bytes, backend):
+    from .grid_device import build_grid_device  # its Dr.Jit kernels load only when asked for
+    return build_grid_device(vertices, faces, spec, backend=backend, max_bytes=max_bytes)
 
 
 STRUCTURES = {s.name: s for s in (
@@ -63,7 +70,8 @@ STRUCTURES = {s.name: s for s in (
         opaque=GridConstants.opaque,
         device=lambda grid, types: None,   # the storage holds all of it
         traverser=lambda storage, device, grid, types, opaque, isect, skip_empty, per_iteration: Traverser(
-            storage, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration)),
+            storage, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration),
+        build_device=_build_grid_device),
     Structure(
         "kdtree",
         build=lambda v, f, spec, max_bytes: build_kdtree(v, f, spec, max_bytes=max_bytes),

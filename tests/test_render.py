@@ -140,17 +140,16 @@ def diffuse_only_scene():
     return s.replace(materials=mats)
 
 
-def test_kernel_carries_only_the_scene_effects(monkeypatch):
+def test_kernel_carries_only_the_scene_effects():
     # One triangle test per loop iteration: the specialised kernel's shadow loop (any hit) and the
     # general one's (transmittance) are different code, and unrolled tests would make that swap,
     # not the effects left out, dominate the operation counts.
-    from gridrt import traverse
-    monkeypatch.setitem(traverse.TESTS_PER_ITERATION, "llvm", 1)
+    one = {"freeze": False, "tests_per_iteration": 1}
     diffuse = diffuse_only_scene()
     assert not any(diffuse.features()[k] for k in ("reflection", "refraction", "transmittance", "specular"))
-    special = Renderer(diffuse, "gpu-ii", backend="llvm", freeze=False)
-    general = Renderer(diffuse, "gpu-ii", backend="llvm", general=True, freeze=False)
-    full = Renderer(all_effects_scene(48, 36), "gpu-ii", backend="llvm", freeze=False)
+    special = Renderer(diffuse, "gpu-ii", backend="llvm", **one)
+    general = Renderer(diffuse, "gpu-ii", backend="llvm", general=True, **one)
+    full = Renderer(all_effects_scene(48, 36), "gpu-ii", backend="llvm", **one)
     ops_special, ops_general, ops_full = _kernel_ops(special), _kernel_ops(general), _kernel_ops(full)
     # Measured: 2231 operations specialised, 2848 general; the traversal loops dominate both.
     assert ops_special < 0.85 * ops_full
@@ -224,11 +223,12 @@ def test_skipping_empty_cells_keeps_the_image():
 
 
 @pytest.mark.parametrize("width,height", [(30, 19), (7, 4), (5, 1), (16, 22)])
-def test_tile_order_covers_every_pixel_once(width, height):
-    """Lanes trace pixels in strips of TILE_ROWS rows (the last one thinner): every pixel once,
+@pytest.mark.parametrize("tile_rows", [gridrt.render.TILE_ROWS, 1, 3])
+def test_tile_order_covers_every_pixel_once(width, height, tile_rows):
+    """Lanes trace pixels in strips of tile_rows rows (the last one thinner): every pixel once,
     and the frame's gather puts each lane's value back at its pixel."""
     import drjit as dr
-    r = Renderer(all_effects_scene(width, height), "gpu-ii", backend="llvm")
+    r = Renderer(all_effects_scene(width, height), "gpu-ii", backend="llvm", tile_rows=tile_rows)
     m = r.types.m
     row, col = r._pixel_of_lane(dr.arange(m.UInt32, width * height))
     pixel_of_lane = (row * width + col).numpy()
@@ -273,5 +273,5 @@ def test_frames_set_their_block_size_and_restore_it(monkeypatch):
     scene = all_effects_scene(32, 24)
     img = Renderer(scene, "cpu-ii", backend="llvm").render()
     assert seen == [backend.LLVM_BLOCK_SIZE] and get() == before
-    monkeypatch.setattr(backend, "LLVM_BLOCK_SIZE", None)
-    assert np.array_equal(Renderer(scene, "cpu-ii", backend="llvm").render(), img)
+    assert np.array_equal(Renderer(scene, "cpu-ii", backend="llvm", llvm_block_size=None).render(), img)
+    assert seen[1:] == [None] and get() == before
