@@ -13,8 +13,19 @@ from pathlib import Path
 
 PATH = Path(__file__).with_name("paper_numbers.toml")
 
-_ROMAN = {1: "I", 2: "II", 3: "III", 4: "IV", 5: "V", 6: "VI", 7: "VII", 8: "VIII", 9: "IX", 10: "X",
-          11: "XI", 12: "XII"}
+_NUMERALS = ((1000, "M"), (900, "CM"), (500, "D"), (400, "CD"), (100, "C"), (90, "XC"), (50, "L"), (40, "XL"),
+             (10, "X"), (9, "IX"), (5, "V"), (4, "IV"), (1, "I"))
+
+
+def roman(n: int) -> str:
+    """n >= 1 in Roman numerals, as the paper numbers its tables: 7 -> 'VII', 14 -> 'XIV'."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"a table number is an integer >= 1, got {n!r}")
+    out = []
+    for value, numeral in _NUMERALS:
+        count, n = divmod(n, value)
+        out.append(numeral * count)
+    return "".join(out)
 
 
 @functools.lru_cache(maxsize=1)
@@ -32,9 +43,9 @@ def load() -> dict:
 def _key(name) -> str:
     """'VII', 'Table VII', 'table_vii' and 7 all name Table VII."""
     if isinstance(name, int):
-        return _ROMAN[name]
+        return roman(name)
     key = re.sub(r"^table[\s_]*", "", str(name).strip(), flags=re.IGNORECASE).upper()
-    return _ROMAN.get(int(key), key) if key.isdigit() else key
+    return roman(int(key)) if key.isdigit() and int(key) > 0 else key
 
 
 def table(name) -> list[dict]:

@@ -106,7 +106,7 @@ def rows_of(scene_name: str, figures: dict) -> list[list]:
 def write_outputs(rows: list[list], folder: str, tag: str, title: str, notes: list[str]) -> list[str]:
     """The table (md, csv) and the plot of fps against build time; returns the paths."""
     from .plots import fps_vs_build
-    from .tables import Table, write_table
+    from .tablefile import Table, write_table
     paths = write_table(Table(f"structures.{tag}", title, COLUMNS, rows, notes), os.path.join(folder, "tables"))
     points = {}
     for scene, name, build, _, _, _, fps, _ in rows:

@@ -130,7 +130,7 @@ def test_second_run_measures_nothing(results, backend):
     assert _mtimes(store.folder) == before
 
 
-def test_force_measures_again(results, backend, tmp_path, monkeypatch):
+def test_force_measures_again(results, backend, tmp_path):
     shutil.copytree(results, tmp_path / "copy")
     store = runs.RunStore(os.path.join(tmp_path / "copy", "runs"))
     calls = []
@@ -142,11 +142,12 @@ def test_force_measures_again(results, backend, tmp_path, monkeypatch):
         calls.append(config["kind"])
         return figures
 
-    for name in ("measure_frames", "measure_quality", "measure_compare", "measure_hits"):
-        monkeypatch.setattr(tables, name, fake)
+    def run(jobs, store, **kw):  # every job as it is, measured by the fake
+        return runs.run_jobs([runs.Job(j.config, fake, j.protocol) for j in jobs], store, **kw)
+
     n = len(os.listdir(store.folder))
-    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False) == 0 and not calls
-    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, force=True, progress=False) == n
+    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, progress=False, run=run) == 0 and not calls
+    assert tables.measure_all(tables.PROFILES["tiny"], backend, store, force=True, progress=False, run=run) == n
     assert len(calls) == n
     assert json.load(open(os.path.join(store.folder, os.listdir(store.folder)[0])))["figures"] == figures
 
@@ -227,3 +228,79 @@ def test_comparisons_use_kernel_fps_once_a_frame_is_not_bound_by_its_kernels():
     assert rate(host, "wall") == 100.0
     assert rate(host, "mixed freezing") is None and rate(None, "wall") is None
     assert Speed.of({"fps": 5.0}).kernel_fps is None and Speed.of({"fps": 5.0}).kernel_bound
+
+
+def test_table_numbers_go_past_xii():
+    assert [paper.roman(n) for n in (1, 4, 9, 12, 13, 14, 19, 40, 1999)] == \
+        ["I", "IV", "IX", "XII", "XIII", "XIV", "XIX", "XL", "MCMXCIX"]
+    with pytest.raises(KeyError, match="no table 'Table 13'"):
+        paper.table("Table 13")
+    assert paper.table(12) == paper.table("table_XII") == paper.table("12")
+    with pytest.raises(ValueError, match="integer >= 1"):
+        paper.roman(0)
+
+
+def _context(tmp_path, profile="default", backend="llvm"):
+    from harness.tablespec import Context
+    return Context(tables.PROFILES[profile], runs.RunStore(str(tmp_path), "test-platform"), backend, "test")
+
+
+@pytest.mark.parametrize("profile", sorted(tables.PROFILES))
+def test_every_table_reads_only_what_it_declares(tmp_path, profile):
+    """Built over no records, every table reads only keys of its own needs (an undeclared look-up
+    would be a KeyError), and every row has a value per column."""
+    from harness.our_tables import PLOTS, RUNS
+    ctx = _context(tmp_path, profile)
+    for spec in tables.TABLES + (RUNS,):
+        t = spec.table(ctx)
+        assert t.stem == f"{spec.stem}.test-platform.llvm" and "{" not in t.title
+        assert all(len(r) == len(t.columns) for r in t.rows), spec.stem
+    assert all(plot.plot(ctx, str(tmp_path)) is None for plot in PLOTS)  # nothing measured, nothing drawn
+
+
+def test_a_look_up_outside_the_needs_names_the_table(tmp_path):
+    from harness.tablespec import TableSpec
+    spec = TableSpec("table_drift", "drift", lambda ctx: {}, lambda ctx, recs: (["x"], [[recs[("sweep", "Pri_I", 2)]]], []))
+    with pytest.raises(KeyError, match="table_drift reads .*'Pri_I', 2.* not declare"):
+        spec.table(_context(tmp_path))
+    with pytest.raises(ValueError, match="unknown phase 'later'"):
+        TableSpec("t", "t", lambda ctx: {}, lambda ctx, recs: ([], [], []), phase="later")
+
+
+def test_a_new_table_is_one_declaration(tmp_path, monkeypatch, backend):
+    """One TableSpec in tables.TABLES: measure_all measures its configurations, write_all writes and
+    lists it from their records."""
+    from harness.tableconfigs import frames_cfg
+    from harness.tablespec import TableSpec
+    p = tables.PROFILES["tiny"]
+    grids = p.sweeps["Pri_I"]
+
+    def needs(ctx):
+        return {("new", g): runs.Job(frames_cfg(ctx.profile, "Pri_I", "gpu", ctx.backend, g), None, p.protocol)
+                for g in grids}
+
+    def rows(ctx, recs):
+        return ["grid", "fps"], [[g, recs[("new", g)] and recs[("new", g)]["fps"]] for g in grids], ["a note"]
+
+    spec = TableSpec("table_new", "A new table — ours on {plat} ({backend})", needs, rows, phase="references")
+    monkeypatch.setattr(tables, "TABLES", (spec,))
+    store = runs.RunStore(str(tmp_path / "runs"))
+    seen = []
+
+    def run(jobs, store, **kw):
+        seen.extend(j.config["grid"] for j in jobs)
+        def figures(config, protocol):
+            wall = 1 / (10.0 + config["grid"])
+            return {"fps": 10.0 + config["grid"], "wall_s": {"median": wall, "min": wall, "max": wall}}
+        return runs.run_jobs([runs.Job(j.config, figures, j.protocol) for j in jobs], store, **kw)
+
+    assert tables.measure_all(p, backend, store, progress=False, run=run) == len(grids)
+    assert seen == list(grids)
+    # groups() finds a platform by its sweep records: give it one
+    sweep_cfg = frames_cfg(p, "Pri_I", "gpu-ii", backend, grids[0])
+    store.save(sweep_cfg, {"fps": 1.0, "wall_s": {"median": 1.0, "min": 1.0, "max": 1.0}}, p.protocol, 0.0)
+    tables.write_all(p, str(tmp_path))
+    got = _csv(tmp_path, f"table_new.{store.slug}.{backend}")
+    assert [(int(r["grid"]), float(r["fps"])) for r in got] == [(g, 10.0 + g) for g in grids]
+    index = open(os.path.join(tmp_path, "tables", "index.tiny.md")).read()
+    assert f"(table_new.{store.slug}.{backend}.md)" in index
