@@ -256,8 +256,8 @@ class HitQuery:
         if n == 0:
             out = self._empty(mode, max_hits, normals, points)
         else:
-            inputs = {"o": o, "d": d, "tmin": lo, "tmax": hi, "storage": self.storage, "grid": self.assembly.opaque,
-                      "accel": self.accel,
+            inputs = {"o": o, "d": d, "tmin": lo, "tmax": hi, "storage": self.storage,
+                      "grid": self.assembly.opaque, "accel": self.accel,
                       "n": n, "mode": mode, "max_hits": max_hits, "normals": normals, "points": points}
             out = self._call(inputs)
         return Hits(**{k: arrays.outgoing(v, src) if v is not None else None for k, v in out.items()})

@@ -7,7 +7,7 @@ import html
 import os
 import re
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from .runs import REPO
 
 
 def slug(text: str) -> str:

@@ -12,8 +12,8 @@ from .measure import MITSUBA, MITSUBA_TRACED, measure_compare, measure_frames, s
 from .runs import Job, grid_label
 from .scenes import scene_settings
 from .speeds import BOUND_BY_KERNELS, Speed, basis, rate, ratio
-from .tableconfigs import (RACE, best_grid, compare_cfg, frames_cfg, header, hits, quality, res_note,
-                           scene_counts, speed_grid, sweep, sweep_speeds)
+from .tableconfigs import (RACE, best_grid, compare_cfg, frames_cfg, header, hits_needs, quality_needs, res_note,
+                           scene_counts, speed_grid, sweep_needs, sweep_speeds)
 from .tablespec import Context, PlotSpec, Records, TableSpec, no_needs
 
 
@@ -102,7 +102,7 @@ def _speed_needs(ctx: Context) -> dict:
                                      p.protocol)
         out[("race", s)] = Job(compare_cfg(p, s, RACE, b, speed_grid(ctx, s)), measure_compare, p.protocol)
     if "moller" in p.intersectors:
-        out.update({k: job for k, job in hits(ctx).items() if k[2] == "moller"})
+        out.update({k: job for k, job in hits_needs(ctx).items() if k[2] == "moller"})
     return out
 
 
@@ -167,18 +167,19 @@ def _runs(ctx: Context, recs: Records):
     return cols, rows, notes
 
 
-TABLES = (
+OUR_TABLES = (
     TableSpec("best_grid", "Best grid size against cbrt(N)..3 cbrt(N) and 'auto' — ours on {plat} ({backend})",
-              sweep, _best_grid, phase="grid sweeps"),
-    TableSpec("quality", "Image quality against Mitsuba — ours on {plat} ({backend})", quality, _quality,
+              sweep_needs, _best_grid, phase="grid sweeps"),
+    TableSpec("quality", "Image quality against Mitsuba — ours on {plat} ({backend})", quality_needs, _quality,
               phase="references"),
-    TableSpec("hits", "Hit agreement with Embree — ours on {plat} ({backend})", hits, _hits, phase="references"),
+    TableSpec("hits", "Hit agreement with Embree — ours on {plat} ({backend})", hits_needs, _hits,
+              phase="references"),
     TableSpec("speed", "Speed against Mitsuba and Embree — ours on {plat} ({backend})", _speed_needs, _speed,
               phase="references"),
 )
 """Our tables of one platform and backend, after the paper's, in the order they are written."""
 
-RUNS = TableSpec("runs", "Every frame record on {slug} ({backend})", no_needs, _runs)
+RUNS_TABLE = TableSpec("runs", "Every frame record on {slug} ({backend})", no_needs, _runs)
 """Every record of the platform and backend (written after the tables, and not in the index)."""
 
 
@@ -241,5 +242,6 @@ def _speed_accuracy(ctx: Context, recs: Records, path: str) -> str | None:
                           ylabel="SSIM against Mitsuba (mean over scenes)", logx=False)
 
 
-PLOTS = (PlotSpec("fps_vs_grid", sweep, _fps_vs_grid), PlotSpec("speed_accuracy", quality, _speed_accuracy))
+PLOTS = (PlotSpec("fps_vs_grid", sweep_needs, _fps_vs_grid),
+         PlotSpec("speed_accuracy", quality_needs, _speed_accuracy))
 """The plots of one platform and backend."""

@@ -1,7 +1,7 @@
 """The paper's Tables II-IV and VII-XII, declared (``harness.tablespec``): ours beside the paper's.
 
 In every table a column ``paper_X`` holds the paper's column X of harness/paper_numbers.toml and
-``ours_X`` ours beside it. A new table is one ``TableSpec`` in ``TABLES``.
+``ours_X`` ours beside it. A new table is one ``TableSpec`` in ``PAPER_TABLES``.
 """
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from .measure import measure_compare
 from .profiles import BIG, PRI, XII_SCENES
 from .runs import Job
 from .speeds import BOUND_BY_KERNELS, Speed, basis, contender_speeds, freezing, rate, ratio
-from .tableconfigs import best_grid, compare_cfg, header, res_note, scene_counts, sweep, sweep_records, sweep_speeds
+from .tableconfigs import (best_grid, compare_cfg, header, res_note, scene_counts, sweep_needs, sweep_records,
+                           sweep_speeds)
 from .tablefile import Table
 from .tablespec import Context, Records, TableSpec
 
@@ -179,13 +180,13 @@ def _xii(ctx: Context, recs: Records):
     return cols, rows, notes
 
 
-TABLES = (
+PAPER_TABLES = (
     TableSpec("table_VII", "Table VII: fps of RT(GPU-ii) over grid size — ours on {plat} ({backend})",
-              sweep, _vii, phase="grid sweeps"),
+              sweep_needs, _vii, phase="grid sweeps"),
     TableSpec("table_VIII", "Table VIII: the three GPU variants at the best grid — ours on {plat} ({backend})",
               _viii_needs, _viii, phase="variants"),
     TableSpec("table_IX-XI", "Tables IX-XI: Dragon, Buddha, Alexandra over grid size — ours on {plat} ({backend})",
-              sweep, _ix_xi, phase="grid sweeps"),
+              sweep_needs, _ix_xi, phase="grid sweeps"),
     TableSpec("table_XII", "Table XII: RT(CPU-ii) against RT(GPU-ii) — ours on {plat} ({backend})",
               _xii_needs, _xii, phase="variants"),
 )

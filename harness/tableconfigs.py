@@ -43,21 +43,21 @@ def hits_cfg(p: Profile, scene: str, intersector: str, backend: str) -> dict:
 
 
 # -- needs shared by several tables -------------------------------------------------------------
-def sweep(ctx: Context) -> dict:
+def sweep_needs(ctx: Context) -> dict:
     """gpu-ii over each swept scene's grid sizes, and at 'auto'."""
     p = ctx.profile
     return {("sweep", scene, g): Job(frames_cfg(p, scene, "gpu-ii", ctx.backend, g), measure_frames, p.protocol)
             for scene, grids in p.sweeps.items() for g in grids + (("auto",) if p.auto else ())}
 
 
-def quality(ctx: Context) -> dict:
+def quality_needs(ctx: Context) -> dict:
     """Each variant's image against Mitsuba's, at the quality size."""
     p = ctx.profile
     return {("quality", s, v): Job(quality_cfg(p, s, v, ctx.backend), measure_quality, p.protocol)
             for s in p.quality_scenes for v in p.quality_variants}
 
 
-def hits(ctx: Context) -> dict:
+def hits_needs(ctx: Context) -> dict:
     """Each intersector's primary hits against Embree's, at the timing size."""
     p = ctx.profile
     return {("hits", s, i): Job(hits_cfg(p, s, i, ctx.backend), measure_hits, p.protocol)
@@ -66,7 +66,7 @@ def hits(ctx: Context) -> dict:
 
 # -- read off the sweep --------------------------------------------------------------------------
 def sweep_records(ctx: Context) -> Records:
-    return Records(ctx.store, sweep(ctx), "the grid sweep")
+    return Records(ctx.store, sweep_needs(ctx), "the grid sweep")
 
 
 def sweep_speeds(ctx: Context, scene: str, recs: Records | None = None) -> dict:

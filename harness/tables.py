@@ -20,8 +20,8 @@ already measured configurations skipped unless --force), then writes, from the r
 
 In every table a column ``paper_X`` holds the paper's column X of harness/paper_numbers.toml and
 ``ours_X`` ours beside it. Each table is declared once (``harness.tablespec.TableSpec``: the
-configurations it needs and its rows of their records) in ``harness.paper_tables.TABLES`` or
-``harness.our_tables.TABLES``; this module measures what they need and writes them.
+configurations it needs and its rows of their records) in ``harness.paper_tables.PAPER_TABLES`` or
+``harness.our_tables.OUR_TABLES``; this module measures what they need and writes them.
 """
 from __future__ import annotations
 
@@ -32,15 +32,13 @@ import time
 
 from . import cluster, flags
 from .files import replacing
-from .our_tables import PLOTS, RUNS
-from .our_tables import TABLES as OUR_TABLES
-from .paper_tables import TABLES as PAPER_TABLES
-from .paper_tables import table_scenes
+from .our_tables import OUR_TABLES, PLOTS, RUNS_TABLE
+from .paper_tables import PAPER_TABLES, table_scenes
 from .profiles import PAPER_SCENES, PROFILES, Profile
 from .runs import REPO, RunStore, platform_info, platform_name, platform_slug, platforms, report_failures, run_jobs
 from .speeds import BOUND_BY_KERNELS, Speed, basis, rate
 from .tablefile import write_table
-from .tableconfigs import quality_cfg, sweep
+from .tableconfigs import quality_cfg, sweep_needs
 from .tablespec import PHASES, Context, phase_jobs
 
 __all__ = ["BOUND_BY_KERNELS", "PROFILES", "TABLES", "Speed", "basis", "groups", "main", "measure_all", "rate",
@@ -85,7 +83,7 @@ def groups(p: Profile, root: str) -> list[tuple[RunStore, str]]:
     for slug in platforms(root):
         store = RunStore(root, slug)
         for backend in ("cuda", "llvm"):
-            cfgs = [j.config for j in sweep(Context(p, store, backend)).values()]
+            cfgs = [j.config for j in sweep_needs(Context(p, store, backend)).values()]
             cfgs += [quality_cfg(p, s, "gpu-ii", backend) for s in p.quality_scenes]
             if any(store.has(c) for c in cfgs):
                 out.append((store, backend))
@@ -112,7 +110,7 @@ def write_all(p: Profile, results: str) -> list[str]:
             t = spec.table(ctx)
             written += write_table(t, tables_dir)
             index.append(f"- [{t.title}]({t.stem}.md)")
-        written += write_table(RUNS.table(ctx), tables_dir)
+        written += write_table(RUNS_TABLE.table(ctx), tables_dir)
         for plot in PLOTS:
             path = plot.plot(ctx, plots_dir)
             if path:

@@ -249,9 +249,9 @@ def _context(tmp_path, profile="default", backend="llvm"):
 def test_every_table_reads_only_what_it_declares(tmp_path, profile):
     """Built over no records, every table reads only keys of its own needs (an undeclared look-up
     would be a KeyError), and every row has a value per column."""
-    from harness.our_tables import PLOTS, RUNS
+    from harness.our_tables import PLOTS, RUNS_TABLE
     ctx = _context(tmp_path, profile)
-    for spec in tables.TABLES + (RUNS,):
+    for spec in tables.TABLES + (RUNS_TABLE,):
         t = spec.table(ctx)
         assert t.stem == f"{spec.stem}.test-platform.llvm" and "{" not in t.title
         assert all(len(r) == len(t.columns) for r in t.rows), spec.stem
@@ -260,7 +260,8 @@ def test_every_table_reads_only_what_it_declares(tmp_path, profile):
 
 def test_a_look_up_outside_the_needs_names_the_table(tmp_path):
     from harness.tablespec import TableSpec
-    spec = TableSpec("table_drift", "drift", lambda ctx: {}, lambda ctx, recs: (["x"], [[recs[("sweep", "Pri_I", 2)]]], []))
+    spec = TableSpec("table_drift", "drift", lambda ctx: {},
+                     lambda ctx, recs: (["x"], [[recs[("sweep", "Pri_I", 2)]]], []))
     with pytest.raises(KeyError, match="table_drift reads .*'Pri_I', 2.* not declare"):
         spec.table(_context(tmp_path))
     with pytest.raises(ValueError, match="unknown phase 'later'"):
