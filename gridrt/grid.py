@@ -255,12 +255,8 @@ class Grid:
 
 # -- build ------------------------------------------------------------------------------------------
 
-_PAIR_CHUNK = memory.PAIR_CHUNK
-"""Candidate (cell, triangle) pairs tested at once; bounds the temporaries of the overlap test."""
-
-
-def _pairs(ids, span, count):
-    """Candidate pairs of the triangles ``ids``, in chunks of at most ``_PAIR_CHUNK``.
+def _pairs(ids, span, count, chunk):
+    """Candidate pairs of the triangles ``ids``, in chunks of at most ``chunk``.
 
     span (F,3) int64: candidate cells per axis of each triangle; count (F,) their product.
     Yields ``(sel, at, d)``: ``sel`` the triangles of the chunk, ``at`` (M,) each pair's position
@@ -269,8 +265,8 @@ def _pairs(ids, span, count):
     """
     offsets = np.concatenate(([0], np.cumsum(count[ids])))
     total = int(offsets[-1])
-    for p0 in range(0, total, _PAIR_CHUNK):
-        p1 = min(p0 + _PAIR_CHUNK, total)
+    for p0 in range(0, total, chunk):
+        p1 = min(p0 + chunk, total)
         # a chunk may start or end in the middle of a triangle's candidates
         t0 = int(np.searchsorted(offsets, p0, side="right")) - 1
         t1 = int(np.searchsorted(offsets, p1, side="left"))
@@ -400,7 +396,8 @@ def plan_grid(vertices, faces, spec="auto", bounds=None) -> GridPlan:
     return GridPlan(tri, lo, hi, res, first, span, span.prod(axis=1), single)
 
 
-def build_grid(vertices, faces, spec="auto", *, max_bytes=None, bounds=None) -> Grid:
+def build_grid(vertices, faces, spec="auto", *, max_bytes=None, bounds=None,
+               pair_chunk: int = memory.PAIR_CHUNK) -> Grid:
     """Build the uniform grid of a triangle mesh.
 
     vertices (V,3) float32/64; faces (F,3) int; spec: see ``resolve_resolution``; max_bytes: the
@@ -408,6 +405,8 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=None, bounds=None) -> 
     the cell and candidate counts before the big arrays are allocated; GridError names the
     resolution and the bytes when over); bounds: optional (lo, hi) grid box, default
     ``grid_bounds(vertices, faces)``. Parts of triangles outside an explicit box are not stored.
+    pair_chunk: candidate (cell, triangle) pairs tested at once, which bounds the temporaries of the
+    overlap test (the memory estimate assumes ``gridrt.memory.PAIR_CHUNK``); the grid is the same.
 
     Each triangle's bounding box in grid coordinates gives its candidate cells (exactly those the
     three box-normal axes do not separate); a separating axis test in float64 (Akenine-Moller: the
@@ -433,7 +432,7 @@ def build_grid(vertices, faces, spec="auto", *, max_bytes=None, bounds=None) -> 
     nx, ny = int(res[0]), int(res[1])
     keys = []
     for ids, needs_test in ((np.flatnonzero(single), False), (np.flatnonzero(~single), True)):
-        for sel, at, d in _pairs(ids, span, count):
+        for sel, at, d in _pairs(ids, span, count, _positive_int(pair_chunk, "pair_chunk")):
             base = first[sel]
             tri_of = sel.astype(np.uint64)[at]
             cell = ((base[:, 0] + nx * (base[:, 1] + ny * base[:, 2]))[at]

@@ -257,9 +257,9 @@ def _overlaps(ops: _Ops, w, d):
 
 
 def _radix_bits(nbits: int, refs: int, cells: int, num_triangles: int, candidates: int,
-                max_bytes: int) -> int:
-    """Digit width of the sort: the widest up to RADIX_BITS within max_bytes and uint32 sizes."""
-    for bits in range(min(RADIX_BITS, max(nbits, 1)), 0, -1):
+                max_bytes: int, widest: int) -> int:
+    """Digit width of the sort: the widest up to ``widest`` within max_bytes and uint32 sizes."""
+    for bits in range(min(widest, max(nbits, 1)), 0, -1):
         if (refs << bits) <= _UINT32_MAX and \
                 _device_needed(cells, num_triangles, candidates, refs, bits) <= max_bytes:
             return bits
@@ -299,7 +299,8 @@ def _stable_sort_by_key(ops: _Ops, key, value, nbits: int, bits: int):
 
 
 def build_grid_device_arrays(vertices, faces=None, spec="auto", *, backend: str | None = None,
-                             max_bytes: int = 2**31, bounds=None) -> DeviceGridArrays:
+                             max_bytes: int = 2**31, bounds=None,
+                             radix_bits: int = RADIX_BITS) -> DeviceGridArrays:
     """Build the grid of ``gridrt.grid.build_grid`` on the device; the CSR arrays stay there.
 
     vertices (V,3) float32/64 and faces (F,3) int (validated and uploaded), or a ``DeviceMesh``
@@ -308,10 +309,12 @@ def build_grid_device_arrays(vertices, faces=None, spec="auto", *, backend: str 
     max_bytes: the most device memory the build may use, estimated from the cell, triangle,
     candidate and reference counts before the arrays they size are made (GridError when over).
     bounds: optional (lo, hi) grid box, default the padded box of ``gridrt.grid.grid_bounds``.
+    radix_bits: the widest digit of the radix sort (``RADIX_BITS``); the grid is the same.
 
     Returns ``DeviceGridArrays``; its arrays may still be queued: ``dr.eval`` them to run the build.
     The host reads back only sizes (see the module docstring).
     """
+    radix_bits = _grid._positive_int(radix_bits, "radix_bits")
     if isinstance(vertices, DeviceMesh):
         if faces is not None:
             raise GridError("pass faces=None with a DeviceMesh: its faces are already on the device")
@@ -381,7 +384,7 @@ def build_grid_device_arrays(vertices, faces=None, spec="auto", *, backend: str 
 
     if refs:
         bits_needed = max(cells - 1, 0).bit_length()
-        bits = _radix_bits(bits_needed, refs, cells, n_tri, candidates, max_bytes)
+        bits = _radix_bits(bits_needed, refs, cells, n_tri, candidates, max_bytes, radix_bits)
         if bits == 0:
             needed = _device_needed(cells, n_tri, candidates, refs, 1)
             raise _grid._over_budget(res, cells, candidates, needed, max_bytes)
@@ -406,7 +409,7 @@ def build_grid_device_arrays(vertices, faces=None, spec="auto", *, backend: str 
 
 
 def build_grid_device(vertices, faces=None, spec="auto", *, backend: str | None = None,
-                      max_bytes: int = 2**31, bounds=None) -> Grid:
+                      max_bytes: int = 2**31, bounds=None, radix_bits: int = RADIX_BITS) -> Grid:
     """``gridrt.grid.build_grid`` on the device: the same ``Grid``, CSR arrays copied to numpy.
 
     Arguments as ``build_grid_device_arrays``. ``cell_start`` and ``tri_index`` come back in one
@@ -415,7 +418,7 @@ def build_grid_device(vertices, faces=None, spec="auto", *, backend: str | None 
     """
     t_start = time.perf_counter()
     g = build_grid_device_arrays(vertices, faces, spec, backend=backend, max_bytes=max_bytes,
-                                 bounds=bounds)
+                                 bounds=bounds, radix_bits=radix_bits)
     m = _backend.array_module(g.backend)
     cells = int(np.prod(np.array(g.res, dtype=np.int64)))
     refs = g.references

@@ -10,7 +10,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from gridrt import grid as grid_mod
 from gridrt.grid import Grid, GridError, GridStats, build_grid, grid_bounds, resolve_resolution
 
 BUNNY = Path(__file__).resolve().parents[1] / "scenes" / "meshes" / "stanford-bunny.obj.gz"
@@ -174,12 +173,11 @@ def test_bunny_matches_brute_force(bunny, n):
         np.testing.assert_array_equal(g.tri_index, np.arange(len(f)))
 
 
-def test_small_chunks_give_the_same_grid(bunny, monkeypatch):
+def test_small_chunks_give_the_same_grid(bunny):
     v, f = bunny
     v, f = v, f[::7]
     ref = build_grid(v, f, 20)
-    monkeypatch.setattr(grid_mod, "_PAIR_CHUNK", 37)      # chunks split triangles' candidates
-    g = build_grid(v, f, 20)
+    g = build_grid(v, f, 20, pair_chunk=37)      # chunks split triangles' candidates
     np.testing.assert_array_equal(g.cell_start, ref.cell_start)
     np.testing.assert_array_equal(g.tri_index, ref.tri_index)
 

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import gridrt  # noqa: F401  (before drjit)
-from gridrt import grid_device
 from gridrt.grid import GridError, build_grid
 from gridrt.grid_device import (DeviceMesh, build_grid_device, build_grid_device_arrays,
                                 upload_mesh)
@@ -128,9 +127,11 @@ def test_float64_far_from_origin():
 
 
 @pytest.mark.parametrize("bits", [1, 2, 3])
-def test_narrow_radix_digits_give_the_same_grid(bunny, monkeypatch, bits):
-    monkeypatch.setattr(grid_device, "RADIX_BITS", bits)
-    assert_same_grid(*bunny, 13)
+def test_narrow_radix_digits_give_the_same_grid(bunny, bits):
+    ref = build_grid(*bunny, 13)
+    got = build_grid_device(*bunny, 13, backend=BACKEND, radix_bits=bits)
+    np.testing.assert_array_equal(got.cell_start, ref.cell_start)
+    np.testing.assert_array_equal(got.tri_index, ref.tri_index)
 
 
 # -- the device arrays path --------------------------------------------------------------------------
