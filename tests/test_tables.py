@@ -305,3 +305,19 @@ def test_a_new_table_is_one_declaration(tmp_path, monkeypatch, backend):
     assert [(int(r["grid"]), float(r["fps"])) for r in got] == [(g, 10.0 + g) for g in grids]
     index = open(os.path.join(tmp_path, "tables", "index.tiny.md")).read()
     assert f"(table_new.{store.slug}.{backend}.md)" in index
+
+
+def test_the_stored_tables_are_what_the_stored_records_give(tmp_path):
+    """results/tables/ is written from results/runs/ by this code: re-rendering the records gives
+    every stored table byte for byte (a look-up that drifted from its job would blank a cell)."""
+    stored = os.path.join(runs.REPO, "results")
+    if not os.path.isdir(os.path.join(stored, "runs")):
+        pytest.skip("no stored records")
+    shutil.copytree(os.path.join(stored, "runs"), tmp_path / "runs")
+    written = tables.write_all(tables.PROFILES["default"], str(tmp_path))
+    tables_written = [p for p in written if p.endswith((".md", ".csv"))]
+    assert len(tables_written) > 20
+    for path in tables_written:
+        name = os.path.relpath(path, tmp_path)
+        with open(path, "rb") as new, open(os.path.join(stored, name), "rb") as old:
+            assert new.read() == old.read(), name
