@@ -60,13 +60,13 @@ def mitsuba_cast(ref):
     """A frozen ``cast() -> (H, W, 3) float32`` of a ``mitsuba_ref.Reference``: its casting alone."""
     import drjit as dr
     import numpy as np
-    cam = ref.scene.camera
+    width, height = ref.size
     frozen = dr.freeze(_cast_frame)
 
     def cast():
-        L = frozen(ref.mi_scene, ref.integrator, cam.width, cam.height, ref.spp)
+        L = frozen(ref.mi_scene, ref.integrator, width, height, ref.spp)
         return np.stack([np.asarray(L[i].numpy(), np.float32) for i in range(3)], axis=-1).reshape(
-            cam.height, cam.width, 3)
+            height, width, 3)
     return cast
 
 

@@ -143,9 +143,10 @@ def mitsuba_reference(config: dict):
     if key not in _MITSUBA:
         if len(_MITSUBA) > 4:
             _MITSUBA.clear()
-        scene, _ = configured_scene(config)
+        path = scene_settings(config["scene"])["path"]
         t0 = time.perf_counter()
-        ref = mitsuba_ref.Reference(scene, variant=variant)
+        ref = mitsuba_ref.Reference(path, variant=variant, width=config["width"], height=config["height"],
+                                    spp=config["spp"], max_depth=config["max_depth"])
         _MITSUBA[key] = {"ref": ref, "convert_s": time.perf_counter() - t0, "image": None}
     return _MITSUBA[key]
 

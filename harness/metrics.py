@@ -17,11 +17,18 @@ import math
 
 import numpy as np
 
-from gridrt.image import srgb_encode, write_image  # noqa: F401  (part of this module's API)
+from gridrt.image import write_image  # noqa: F401  (part of this module's API)
 
 
-srgb = srgb_encode
-"""sRGB transfer function of linear values clamped to [0, 1] (``gridrt.image.srgb_encode``)."""
+def srgb(linear) -> np.ndarray:
+    """sRGB transfer function (IEC 61966-2-1) of linear values clamped to [0, 1]; same shape, float64.
+
+    Written here rather than taken from gridrt, so that the gate's metrics share no code with the
+    renderer they judge (tests/test_metrics.py checks it against Mitsuba's ``linear_to_srgb``).
+    NaN stays NaN, so comparisons built on it still see a broken pixel.
+    """
+    x = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
 
 
 def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:

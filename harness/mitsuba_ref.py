@@ -1,42 +1,34 @@
-"""Mitsuba 3 reference renders of a gridrt ``Scene``: the ``whitted`` integrator and stock AOVs.
+"""Mitsuba 3 reference renders of a scene file: the ``whitted`` integrator and stock AOVs.
 
-The reference shares nothing with gridrt's renderer except the plain scene data. Mitsuba does the
-camera model (its ``perspective`` sensor), the ray-triangle intersection (Embree on
-``llvm_ad_rgb``, OptiX on ``cuda_ad_rgb``), the point emitters' ``I / r^2`` and the pixel loop and
-film (``mi.render`` with a non-jittered ``stratified`` sampler and a ``box`` filter, so every sample
-sits at the centre of its stratum: exactly ``Camera.primary_rays``). The shading model is
-docs/whitted.md, implemented here a second time.
-
-Conversion layout: one ``mi.Mesh`` per used material, named ``mat<k>`` (k = index into
-``scene.materials``); the mesh's faces are the scene's faces of that material in scene order. A hit
-on shape ``mat<k>``, primitive ``i`` is therefore gridrt triangle
-``np.flatnonzero(scene.material_ids == k)[i]``; ``ShapeTable`` holds that map as gather tables
-keyed by Mitsuba's shape registry id (what ``si.shape`` and the ``aov`` integrator's
-``shape_index`` carry).
+The reference shares no scene reading with gridrt: ``harness.mitsuba_scene`` builds the Mitsuba
+scene from the file with the harness's own TOML/MTL readers and Mitsuba's ``obj``/``ply`` plugins.
+Mitsuba does the camera model (its ``perspective`` sensor), the ray-triangle intersection (Embree
+on ``llvm_ad_rgb``, OptiX on ``cuda_ad_rgb``), the hit point and normals (its
+``SurfaceInteraction3f``: ``si.p``, ``si.n``, ``si.sh_frame.n``), the point emitters' ``I / r^2``
+and the pixel loop and film (``mi.render`` with a non-jittered ``stratified`` sampler and a ``box``
+filter, so every sample sits at the centre of its stratum). The shading model is docs/whitted.md,
+written here a second time; where it departs from Mitsuba's conventions (the normals flipped to
+face the ray by Ng, no 1/pi in the diffuse term) this file follows the doc (see its "The Mitsuba
+reference" section, which also lists what the two sides still share).
 
 Typical use::
 
-    img = render_whitted(scene)                 # (H, W, 3) float32 linear RGB
-    aov = render_aov(scene)                     # {'t': (H, W) float32, 'tri': (H, W) int32}
+    img = render_whitted("scenes/Pri_I.toml", width=96, height=72)   # (H, W, 3) float32 linear RGB
+    aov = render_aov("scenes/Pri_I.toml", width=96, height=72)       # {'t': (H, W) float32, 'tri': (H, W) int32}
 
-``import gridrt`` (done below) must precede the first ``import mitsuba``: it points Dr.Jit at a
-libLLVM that Mitsuba's kernels do not crash.
+A scene is given as its file (with the overrides width, height, max_depth, spp, ray_tree), a
+``harness.scenefile.SceneFile``, or a gridrt ``Scene``, of which only the file name and image size
+are taken (``mitsuba_scene.scene_file``).
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-import gridrt  # noqa: F401  (configures DRJIT_LIBLLVM_PATH before drjit/mitsuba load)
-from gridrt import backend as _backend
+from .mitsuba_scene import (MITSUBA_VARIANTS, MitsubaScene, ShapeTable, activate, camera_rays,  # noqa: F401
+                            clip_planes, resolve_variant, scene_file, sensor_rays, to_mitsuba)
 
-import drjit as dr  # noqa: E402  (after gridrt, see above)
+import drjit as dr  # noqa: E402  (after harness.mitsuba_scene, which configures libLLVM first)
 import mitsuba as mi  # noqa: E402
-from gridrt.scene import Scene
-
-MITSUBA_VARIANTS = {"llvm": "llvm_ad_rgb", "cuda": "cuda_ad_rgb"}
-"""gridrt backend name -> the Mitsuba variant used for the reference."""
 
 OFFSET_ULPS = 64
 """Secondary rays start this many float spacings off the surface (docs/whitted.md, ``offset``)."""
@@ -45,166 +37,14 @@ MAX_SHADOW_CROSSINGS = 4096
 """Guard on the number of transparent surfaces a shadow ray may cross (never reached in practice;
 it only keeps a degenerate configuration from spinning forever)."""
 
-
-# ---------------------------------------------------------------------------------------------
-# variant handling
-# ---------------------------------------------------------------------------------------------
-def resolve_variant(variant: str | None = None) -> str:
-    """Mitsuba variant name for ``variant`` ('llvm_ad_rgb', 'cuda_ad_rgb', 'llvm', 'cuda' or None).
-
-    None picks CUDA when a GPU is visible, else LLVM (the same rule as ``gridrt.backend``).
-    """
-    if variant is None:
-        variant = "cuda" if _backend.has_cuda() else "llvm"
-    variant = MITSUBA_VARIANTS.get(variant, variant)
-    if variant not in MITSUBA_VARIANTS.values():
-        raise ValueError(f"unknown Mitsuba variant {variant!r}: use one of {sorted(MITSUBA_VARIANTS.values())}")
-    return variant
+_SCENE_KEYS = ("width", "height", "max_depth", "spp", "ray_tree")
 
 
 def set_variant(variant: str | None = None):
     """Activate the Mitsuba variant and return the ``mitsuba`` module."""
-    variant = resolve_variant(variant)
-    _backend.resolve("cuda" if variant.startswith("cuda") else "llvm")  # clear error when unusable
-    if mi.variant() != variant:
-        mi.set_variant(variant)
+    activate(variant)
     _register()
     return mi
-
-
-# ---------------------------------------------------------------------------------------------
-# scene conversion
-# ---------------------------------------------------------------------------------------------
-def _scene_scale(scene: Scene) -> float:
-    lo, hi = scene.bounds()
-    centre = 0.5 * (lo + hi)
-    return float(max(np.linalg.norm(hi - lo), np.linalg.norm(scene.camera.eye - centre), 1e-3))
-
-
-def clip_planes(scene: Scene) -> tuple[float, float]:
-    """(near, far) clip distances of the Mitsuba sensor.
-
-    Mitsuba's perspective sensor starts primary rays on the near plane, ``near / cos`` from the eye
-    along the ray; the near plane is kept tiny against the scene so that nothing is clipped, and
-    ``render_aov`` adds the ``near / cos`` back to report distances from the eye.
-    """
-    s = _scene_scale(scene)
-    return 1e-6 * s, 1e3 * s
-
-
-def _sensor_dict(scene: Scene, spp: int) -> dict:
-    cam = scene.camera
-    near, far = clip_planes(scene)
-    return {
-        "type": "perspective",
-        "fov_axis": "y",
-        "fov": float(cam.fov),
-        "near_clip": near,
-        "far_clip": far,
-        "to_world": mi.ScalarTransform4f().look_at(origin=cam.eye.tolist(), target=cam.target.tolist(),
-                                                   up=cam.up.tolist()),
-        # Non-jittered stratified sampling puts each of the n x n samples at its stratum's centre;
-        # with spp = 1 that is the pixel centre.
-        "sampler": {"type": "stratified", "sample_count": int(spp) ** 2, "jitter": False},
-        "film": {
-            "type": "hdrfilm",
-            "width": cam.width,
-            "height": cam.height,
-            "pixel_format": "rgb",
-            "component_format": "float32",
-            # A box of radius 1/2 gives each sample to the pixel it lies in, with weight 1.
-            "rfilter": {"type": "box"},
-        },
-    }
-
-
-def _material_faces(scene: Scene) -> list[tuple[int, np.ndarray]]:
-    """[(material index k, gridrt triangle ids with material k in scene order)] for used k."""
-    return [(int(k), np.flatnonzero(scene.material_ids == k)) for k in np.unique(scene.material_ids)]
-
-
-def _mesh(name: str, scene: Scene, tri_ids: np.ndarray):
-    faces = scene.faces[tri_ids]
-    used, local = np.unique(faces.reshape(-1), return_inverse=True)
-    has_normals = scene.normals is not None
-    mesh = mi.Mesh(name, len(used), len(faces), has_vertex_normals=has_normals, has_vertex_texcoords=False)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(np.ascontiguousarray(scene.vertices[used], np.float32).reshape(-1))
-    params["faces"] = mi.UInt32(np.ascontiguousarray(local, np.uint32))
-    if has_normals:
-        params["vertex_normals"] = mi.Float(np.ascontiguousarray(scene.normals[used], np.float32).reshape(-1))
-    params.update()
-    return mesh
-
-
-def to_mitsuba(scene: Scene, spp: int | None = None, variant: str | None = None):
-    """The ``mi.Scene`` of ``scene``: meshes, point emitters and the sensor.
-
-    One mesh per used material (id ``mat<k>``), with the scene's vertex normals when it has them;
-    a ``point`` emitter per light (``intensity`` = the light's RGB, Mitsuba's point emitter falls
-    off as ``I / r^2`` like gridrt's); a ``perspective`` sensor with ``fov_axis='y'`` looking from
-    ``eye`` at ``target``. ``spp`` (samples per pixel axis, default ``scene.spp``) sets the
-    sensor's stratified sampler. Uses the active Mitsuba variant unless ``variant`` is given.
-    """
-    if variant is not None:
-        set_variant(variant)
-    elif mi.variant() is None:
-        set_variant(None)
-    _register()
-    spp = int(scene.spp if spp is None else spp)
-    desc = {"type": "scene", "sensor": _sensor_dict(scene, spp)}
-    for k, tri_ids in _material_faces(scene):
-        desc[f"mat{k}"] = _mesh(f"mat{k}", scene, tri_ids)
-    for i, light in enumerate(scene.lights):
-        desc[f"light{i}"] = {"type": "point", "position": light.position.tolist(),
-                             "intensity": {"type": "rgb", "value": light.intensity.tolist()}}
-    return mi.load_dict(desc)
-
-
-@dataclasses.dataclass
-class ShapeTable:
-    """Map from a Mitsuba hit (shape registry id, primitive index) to gridrt data.
-
-    registry_slot (R,) uint32: registry id -> slot (position in ``slot_material``), R = max id + 1
-    slot_material (S,) uint32: slot -> index into ``scene.materials``
-    slot_base (S,) uint32: slot -> offset of the shape's first face in ``triangle_ids``
-    triangle_ids (F,) uint32: ``slot_base[slot] + prim_index`` -> gridrt triangle id
-    """
-    registry_slot: np.ndarray
-    slot_material: np.ndarray
-    slot_base: np.ndarray
-    triangle_ids: np.ndarray
-
-    @classmethod
-    def build(cls, mi_scene, scene: Scene) -> "ShapeTable":
-        faces_of = dict(_material_faces(scene))
-        regs, mats, bases, ids = [], [], [], []
-        base = 0
-        for shape in mi_scene.shapes():
-            name = shape.id()
-            if not name.startswith("mat"):
-                raise ValueError(f"shape {name!r} was not made by to_mitsuba")
-            k = int(name[3:])
-            tri = faces_of[k]
-            if shape.primitive_count() != len(tri):
-                raise ValueError(f"shape {name!r} has {shape.primitive_count()} faces, the scene {len(tri)}")
-            regs.append(int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0]))
-            mats.append(k)
-            bases.append(base)
-            ids.append(tri)
-            base += len(tri)
-        registry_slot = np.zeros(max(regs) + 1, np.uint32)
-        registry_slot[regs] = np.arange(len(regs), dtype=np.uint32)
-        return cls(registry_slot, np.asarray(mats, np.uint32), np.asarray(bases, np.uint32),
-                   np.concatenate(ids).astype(np.uint32))
-
-    def to_gridrt(self, shape_registry_id: np.ndarray, prim_index: np.ndarray, hit: np.ndarray) -> np.ndarray:
-        """gridrt triangle ids (int32, -1 where ``hit`` is False) of numpy hit records."""
-        reg = np.where(hit, shape_registry_id, 0).astype(np.int64)
-        slot = self.registry_slot[np.clip(reg, 0, len(self.registry_slot) - 1)]
-        flat = self.slot_base[slot].astype(np.int64) + np.where(hit, prim_index, 0).astype(np.int64)
-        tri = self.triangle_ids[np.clip(flat, 0, len(self.triangle_ids) - 1)].astype(np.int32)
-        return np.where(hit, tri, -1).astype(np.int32)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -257,8 +97,8 @@ def _make_class():
         show that the image gate notices missing shadows), ``output`` ('radiance' or
         'direction': ``0.5 + 0.5 d`` of the camera ray, for checking the sampling pattern).
 
-        Materials, geometry for the normals, ambient and background come from the gridrt scene
-        through ``bind(scene, mi_scene)``, which must be called before rendering.
+        The shapes' materials, ambient and background come from the scene file through
+        ``bind(mitsuba_scene)``, which must be called before rendering.
         """
 
         def __init__(self, props=None):
@@ -277,30 +117,18 @@ def _make_class():
             self.bound = False
 
         # -- data --------------------------------------------------------------------------------
-        def bind(self, scene: Scene, mi_scene) -> "WhittedIntegrator":
-            """Upload the scene's materials and triangles; ``mi_scene`` = ``to_mitsuba(scene)``."""
-            table = ShapeTable.build(mi_scene, scene)
-            self.table = table
-            self.registry_slot = mi.UInt32(table.registry_slot)
-            self.slot_base = mi.UInt32(table.slot_base)
-            self.triangle_ids = mi.UInt32(table.triangle_ids)
-            self.slot_material = mi.UInt32(table.slot_material)
-            mats = scene.materials
-            self.mat_ka = mi.Float(np.concatenate([m.ka for m in mats]).astype(np.float32))
-            self.mat_kd = mi.Float(np.concatenate([m.kd for m in mats]).astype(np.float32))
-            self.mat_ks = mi.Float(np.concatenate([m.ks for m in mats]).astype(np.float32))
-            self.mat_ns = mi.Float(np.array([m.ns for m in mats], np.float32))
-            self.mat_kr = mi.Float(np.array([m.reflectivity for m in mats], np.float32))
-            self.mat_opacity = mi.Float(np.array([m.opacity for m in mats], np.float32))
-            self.mat_ior = mi.Float(np.array([m.ior for m in mats], np.float32))
-            # triangle corners (and corner normals) in gridrt triangle order, (F*3, 3) flattened
-            self.tri_p = mi.Float(scene.vertices[scene.faces].reshape(-1).astype(np.float32))
-            self.has_normals = scene.normals is not None
-            if self.has_normals:
-                self.tri_n = mi.Float(scene.normals[scene.faces].reshape(-1).astype(np.float32))
-            self.ambient = mi.ScalarColor3f(*scene.ambient.tolist())
-            self.background = mi.ScalarColor3f(*scene.background.tolist())
-            self.n_lights = len(scene.lights)
+        def bind(self, ms: MitsubaScene) -> "WhittedIntegrator":
+            """Upload the materials of ``ms`` (``to_mitsuba(scene_file)``), one per shape slot."""
+            self.table = ShapeTable.build(ms)
+            self.registry_slot = mi.UInt32(self.table.registry_slot)
+            mats = [s.material.as_arrays() for s in ms.file.shapes]
+            for key in ("ka", "kd", "ks"):
+                setattr(self, f"mat_{key}", mi.Float(np.concatenate([m[key] for m in mats])))
+            for key, attr in (("ns", "ns"), ("reflectivity", "kr"), ("opacity", "opacity"), ("ior", "ior")):
+                setattr(self, f"mat_{attr}", mi.Float(np.array([m[key] for m in mats], np.float32)))
+            self.ambient = mi.ScalarColor3f(*ms.file.ambient.tolist())
+            self.background = mi.ScalarColor3f(*ms.file.background.tolist())
+            self.n_lights = len(ms.file.lights)
             self.bound = True
             return self
 
@@ -312,37 +140,20 @@ def _make_class():
                     f"shadows={self.shadows}]")
 
         # -- hit records -------------------------------------------------------------------------
-        def _hit(self, pi, active):
-            """(gridrt triangle id, material index) of a preliminary intersection."""
-            reg = dr.reinterpret_array(mi.UInt32, pi.shape)
-            slot = dr.gather(mi.UInt32, self.registry_slot, reg, active)
-            flat = dr.gather(mi.UInt32, self.slot_base, slot, active) + pi.prim_index
-            tri = dr.gather(mi.UInt32, self.triangle_ids, flat, active)
-            mat = dr.gather(mi.UInt32, self.slot_material, slot, active)
-            return tri, mat
+        def _slot(self, si, active):
+            """The shape slot (index into the scene file's shapes, hence its material) of a hit."""
+            return dr.gather(mi.UInt32, self.registry_slot, dr.reinterpret_array(mi.UInt32, si.shape), active)
 
-        def _surface(self, tri, uv, active):
-            """(hit point from the barycentrics uv, unit Ng, the offset scale of docs/whitted.md)
-            on triangle ``tri``. (``o + t d`` would carry the rounding of the ray's origin and
-            length, more than the offset allows for.)"""
-            p0 = dr.gather(mi.Point3f, self.tri_p, tri * 3 + 0, active)
-            p1 = dr.gather(mi.Point3f, self.tri_p, tri * 3 + 1, active)
-            p2 = dr.gather(mi.Point3f, self.tri_p, tri * 3 + 2, active)
-            p = p0 * (1.0 - uv.x - uv.y) + p1 * uv.x + p2 * uv.y
+        def _offset_scale(self, si, active):
+            """docs/whitted.md's offset scale m of the hit triangle, from its corners in Mitsuba's mesh."""
+            mesh = mi.MeshPtr(si.shape)
+            fi = mesh.face_indices(si.prim_index, active)
+            p0 = mesh.vertex_position(fi.x, active)
+            p1 = mesh.vertex_position(fi.y, active)
+            p2 = mesh.vertex_position(fi.z, active)
             lo = dr.minimum(dr.minimum(p0, p1), p2)
             hi = dr.maximum(dr.maximum(p0, p1), p2)
-            scale = dr.maximum(dr.maximum(dr.abs(lo), dr.abs(hi)), dr.max(hi - lo))
-            return p, dr.normalize(dr.cross(p1 - p0, p2 - p0)), scale
-
-        def _shading_normal(self, tri, uv, ng, active):
-            if not self.has_normals:
-                return ng
-            n0 = dr.gather(mi.Vector3f, self.tri_n, tri * 3 + 0, active)
-            n1 = dr.gather(mi.Vector3f, self.tri_n, tri * 3 + 1, active)
-            n2 = dr.gather(mi.Vector3f, self.tri_n, tri * 3 + 2, active)
-            # Mitsuba's prim_uv are the barycentrics (b1, b2) of corners 1 and 2
-            b1, b2 = uv.x, uv.y
-            return dr.normalize(n0 * (1.0 - b1 - b2) + n1 * b1 + n2 * b2)
+            return dr.maximum(dr.maximum(dr.abs(lo), dr.abs(hi)), dr.max(hi - lo))
 
         @staticmethod
         def _offset(p, ng, scale, d_new):
@@ -365,25 +176,29 @@ def _make_class():
                 dist = dr.norm(to_c)
                 d = to_c / dist
                 # (Ray3f's 3-argument constructor takes a time, not a maxt)
-                pi = scene.ray_intersect_preliminary(mi.Ray3f(mi.Ray3f(o, d), dist), coherent=False)
-                hit = pi.is_valid()
-                tri, mat = self._hit(pi, hit)
-                T[hit] *= 1.0 - dr.gather(mi.Float, self.mat_opacity, mat, hit)
+                si = scene.ray_intersect(mi.Ray3f(mi.Ray3f(o, d), dist), ray_flags=mi.RayFlags.All, coherent=False,
+                                         active=go)
+                hit = go & si.is_valid()
+                slot = self._slot(si, hit)
+                T[hit] *= 1.0 - dr.gather(mi.Float, self.mat_opacity, slot, hit)
                 crossings += 1
                 go = hit & (T > 0) & (crossings < MAX_SHADOW_CROSSINGS)
                 # continue just past the surface crossed, so that it is counted once
-                q, ng, scale = self._surface(tri, pi.prim_uv, go)
-                o[go] = self._offset(q, ng, scale, d)
+                o[go] = self._offset(si.p, si.n, self._offset_scale(si, go), d)
             return T
 
         # -- one hit -----------------------------------------------------------------------------
         @dr.syntax
-        def _local(self, scene, p, ng, scale, n, d, mat, active):
-            """L_local of docs/whitted.md at hit point ``p`` (ambient + Phong over point lights)."""
-            ka = dr.gather(mi.Color3f, self.mat_ka, mat, active)
-            kd = dr.gather(mi.Color3f, self.mat_kd, mat, active)
-            ks = dr.gather(mi.Color3f, self.mat_ks, mat, active)
-            ns = dr.gather(mi.Float, self.mat_ns, mat, active)
+        def _local(self, scene, p, ng, scale, n, d, slot, active):
+            """L_local of docs/whitted.md at hit point ``p`` (ambient + Phong over point lights).
+
+            The diffuse term is ``kd N.L I / r^2`` as the doc writes it: no 1/pi (Mitsuba's
+            ``diffuse`` BSDF would divide by pi), and no Mitsuba BSDF is used.
+            """
+            ka = dr.gather(mi.Color3f, self.mat_ka, slot, active)
+            kd = dr.gather(mi.Color3f, self.mat_kd, slot, active)
+            ks = dr.gather(mi.Color3f, self.mat_ks, slot, active)
+            ns = dr.gather(mi.Float, self.mat_ns, slot, active)
             L = mi.Color3f(ka * self.ambient)
             if dr.hint(self.n_lights > 0, mode="scalar"):
                 emitters = scene.emitters_dr()
@@ -435,23 +250,26 @@ def _make_class():
                 d = _slot_read(st_d, sp)
                 w = _slot_read(st_w, sp)
                 k = _slot_read(st_k, sp)
-                pi = scene.ray_intersect_preliminary(mi.Ray3f(o, d), coherent=True)
-                hit = pi.is_valid()
+                si = scene.ray_intersect(mi.Ray3f(o, d), ray_flags=mi.RayFlags.All, coherent=True)
+                hit = si.is_valid()
                 L[~hit] += w * self.background
 
-                tri, mat = self._hit(pi, hit)
-                p, ng, scale = self._surface(tri, pi.prim_uv, hit)
+                slot = self._slot(si, hit)
+                # Mitsuba's si.n is the unit Ng of the winding and si.sh_frame.n the normalised
+                # interpolated vertex normal (Ng itself for a part loaded with face normals),
+                # neither turned towards the ray; docs/whitted.md flips both by Ng alone.
+                p, ng = si.p, si.n
+                scale = self._offset_scale(si, hit)
                 dn = dr.dot(ng, d)
                 entering = dn < 0
-                flip = dn > 0  # triangles are two-sided; the side is decided by Ng alone
-                n = self._shading_normal(tri, pi.prim_uv, ng, hit)
-                n = dr.select(flip, -n, n)
-                L[hit] += w * self._local(scene, p, ng, scale, n, d, mat, hit)
+                flip = dn > 0
+                n = dr.select(flip, -si.sh_frame.n, si.sh_frame.n)
+                L[hit] += w * self._local(scene, p, ng, scale, n, d, slot, hit)
 
                 # secondary rays
-                kr = dr.gather(mi.Float, self.mat_kr, mat, hit)
-                opacity = dr.gather(mi.Float, self.mat_opacity, mat, hit)
-                ior = dr.gather(mi.Float, self.mat_ior, mat, hit)
+                kr = dr.gather(mi.Float, self.mat_kr, slot, hit)
+                opacity = dr.gather(mi.Float, self.mat_opacity, slot, hit)
+                ior = dr.gather(mi.Float, self.mat_ior, slot, hit)
                 more = hit & (k < depth_max)
                 d_refl = d - n * (2.0 * dr.dot(d, n))
                 eta = dr.select(entering, dr.rcp(ior), ior)
@@ -477,7 +295,7 @@ def _make_class():
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             if not self.bound:
-                raise RuntimeError("WhittedIntegrator.bind(scene, mi_scene) must be called before rendering")
+                raise RuntimeError("WhittedIntegrator.bind(mitsuba_scene) must be called before rendering")
             if self.output == "direction":
                 return mi.Color3f(0.5 + 0.5 * ray.d), mi.Bool(active), []
             return self.trace(scene, mi.Ray3f(ray), mi.Bool(active)), mi.Bool(active), []
@@ -493,27 +311,39 @@ def _render_frame(mi_scene, integrator, spp: int):
     return mi.render(mi_scene, integrator=integrator, spp=spp, seed=0)
 
 
+def _split(kw: dict) -> tuple[dict, dict]:
+    """(scene overrides, integrator properties) of keyword arguments."""
+    return {k: kw.pop(k) for k in _SCENE_KEYS if k in kw}, kw
+
+
 class Reference:
     """A converted scene ready to render repeatedly (the conversion is paid once).
 
-    ``Reference(scene, variant=None, spp=None, **integrator_props)``; ``render()`` -> (H, W, 3)
-    float32 linear RGB. ``integrator_props`` override max_depth / ray_tree (default: the scene's)
-    and set shadows / output. ``render(frozen=True)`` replays a ``dr.freeze`` recording of the
-    render, the integrator passed in as an input; its first call checks that the recorded image
-    equals the traced one bit for bit and raises otherwise.
+    ``Reference(source, variant=None, **kw)``; ``render()`` -> (H, W, 3) float32 linear RGB.
+    ``kw``: the scene overrides width, height, max_depth, spp (samples per pixel axis), ray_tree
+    (None keeps the file's), and the integrator's shadows / output. ``render(frozen=True)``
+    replays a ``dr.freeze`` recording of the render, the integrator passed in as an input; its
+    first call checks that the recorded image equals the traced one bit for bit and raises
+    otherwise.
     """
 
-    def __init__(self, scene: Scene, variant: str | None = None, spp: int | None = None, **props):
+    def __init__(self, source, variant: str | None = None, **kw):
+        overrides, props = _split(dict(kw))
         set_variant(variant)
         self.variant = mi.variant()
-        self.scene = scene
-        self.spp = int(scene.spp if spp is None else spp)
-        self.mi_scene = to_mitsuba(scene, spp=self.spp)
-        desc = {"type": "whitted", "max_depth": scene.max_depth, "ray_tree": scene.ray_tree}
-        desc.update(props)
+        self.file = scene_file(source, **overrides)
+        self.spp = self.file.spp
+        self.converted = to_mitsuba(self.file)
+        self.mi_scene = self.converted.scene
+        desc = {"type": "whitted", "max_depth": self.file.max_depth, "ray_tree": self.file.ray_tree, **props}
         self.integrator = mi.load_dict(desc)
-        self.integrator.bind(scene, self.mi_scene)
+        self.integrator.bind(self.converted)
         self._frozen = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of the image."""
+        return self.file.camera.width, self.file.camera.height
 
     def render(self, frozen: bool = False) -> np.ndarray:
         if mi.variant() != self.variant:
@@ -529,52 +359,33 @@ class Reference:
         return out
 
 
-def render_whitted(scene: Scene, variant: str | None = None, spp: int | None = None, **props) -> np.ndarray:
-    """Mitsuba's render of ``scene`` with the ``whitted`` integrator: (H, W, 3) float32 linear RGB.
+def render_whitted(source, variant: str | None = None, **kw) -> np.ndarray:
+    """Mitsuba's render of a scene with the ``whitted`` integrator: (H, W, 3) float32 linear RGB.
 
     ``variant``: 'llvm_ad_rgb', 'cuda_ad_rgb' (or 'llvm'/'cuda'), None = CUDA when available.
-    ``spp``: samples per pixel axis (n -> n x n strata centres), default ``scene.spp``.
-    ``props``: integrator properties (max_depth, ray_tree, shadows, output).
+    ``kw``: scene overrides (width, height, max_depth, spp, ray_tree) and integrator properties
+    (shadows, output).
     """
-    return Reference(scene, variant=variant, spp=spp, **props).render()
+    return Reference(source, variant=variant, **kw).render()
 
 
-def render_aov(scene: Scene, variant: str | None = None) -> dict[str, np.ndarray]:
+def render_aov(source, variant: str | None = None, **overrides) -> dict[str, np.ndarray]:
     """Primary hits through Mitsuba's stock ``aov`` integrator, one sample at each pixel centre.
 
     Returns ``t`` (H, W) float32: distance from the eye along the unit ray (0 on a miss), and
-    ``tri`` (H, W) int32: the gridrt triangle id hit, -1 on a miss.
+    ``tri`` (H, W) int32: the scene triangle hit (docs/scene-format.md's numbering), -1 on a miss.
     """
-    set_variant(variant)
-    mi_scene = to_mitsuba(scene, spp=1)
+    activate(variant)
+    sf = scene_file(source, **{k: v for k, v in overrides.items() if k != "spp"})
+    ms = to_mitsuba(sf, spp=1)
     aov = mi.load_dict({"type": "aov", "aovs": "dd:depth,pi:prim_index,si:shape_index"})
-    out = np.array(mi.render(mi_scene, integrator=aov, spp=1, seed=0), dtype=np.float64)
+    out = np.array(mi.render(ms.scene, integrator=aov, spp=1, seed=0), dtype=np.float64)
     depth, prim, shape = out[..., 0], out[..., 1], out[..., 2]
     hit = shape > 0  # a miss leaves a null shape pointer, registry id 0
-    tri = ShapeTable.build(mi_scene, scene).to_gridrt(np.rint(shape), np.rint(prim), hit)
+    tri = ShapeTable.build(ms).triangles(np.rint(shape), np.rint(prim), hit)
     # Mitsuba's rays start on the near plane: add back near / cos(angle to the view axis)
-    near, _ = clip_planes(scene)
-    _, d = scene.camera.primary_rays(1)
-    _, _, f = scene.camera.basis()
-    cos = (d.astype(np.float64) @ f).reshape(depth.shape)
-    t = np.where(hit, depth + near / cos, 0.0)
+    _, d = camera_rays(ms, 1)
+    f = sf.camera.target - sf.camera.eye
+    cos = (d.astype(np.float64) @ (f / np.linalg.norm(f))).reshape(depth.shape)
+    t = np.where(hit, depth + ms.near / cos, 0.0)
     return {"t": t.astype(np.float32), "tri": tri.reshape(depth.shape)}
-
-
-def sensor_rays(scene: Scene, spp: int = 1, variant: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Mitsuba's camera rays at the strata centres, in ``Camera.primary_rays`` order.
-
-    Returns origins and unit directions (H*W*spp^2, 3) float32 from ``sensor.sample_ray``.
-    The origins lie on the near plane (see ``clip_planes``).
-    """
-    set_variant(variant)
-    cam = scene.camera
-    sensor = mi.load_dict(_sensor_dict(scene, spp))
-    n = int(spp)
-    sub = (np.arange(n) + 0.5) / n
-    ys = (np.arange(cam.height)[:, None, None, None] + sub[None, None, :, None]) / cam.height
-    xs = (np.arange(cam.width)[None, :, None, None] + sub[None, None, None, :]) / cam.width
-    ys, xs = np.broadcast_arrays(ys, xs)
-    pos = mi.Point2f(xs.reshape(-1).astype(np.float32), ys.reshape(-1).astype(np.float32))
-    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
-    return (np.array(ray.o, np.float32).T.copy(), np.array(ray.d, np.float32).T.copy())

@@ -67,8 +67,9 @@ def _reference(path: str, width: int | None, backend: str) -> dict:
         try:
             scene = load_scene(path, width=w, height=h)
             t0 = time.perf_counter()
-            ref = mr.render_whitted(scene, mr.MITSUBA_VARIANTS[backend])
-            aov = mr.render_aov(scene, mr.MITSUBA_VARIANTS[backend])
+            # the reference reads the file itself, with the same overrides
+            ref = mr.render_whitted(path, mr.MITSUBA_VARIANTS[backend], width=w, height=h)
+            aov = mr.render_aov(path, mr.MITSUBA_VARIANTS[backend], width=w, height=h)
             _REFERENCE[key] = {"scene": scene, "ref": ref, "aov": aov, "seconds": time.perf_counter() - t0}
         except Exception as e:  # a broken scene must not stop the others
             _REFERENCE[key] = {"error": f"{type(e).__name__}: {e}"}

@@ -46,9 +46,10 @@ def scene_at_ci_size(path: str):
 
 @functools.lru_cache(maxsize=None)
 def reference(path: str):
-    """(Mitsuba whitted image, Mitsuba aov) of a scene, once per test session."""
-    scene = scene_at_ci_size(path)
-    return mr.render_whitted(scene, MI_VARIANT), mr.render_aov(scene, MI_VARIANT)
+    """(Mitsuba whitted image, Mitsuba aov) of a scene file, read by the reference itself, once per
+    test session."""
+    w, h = size_at_width(path, WIDTH)
+    return mr.render_whitted(path, MI_VARIANT, width=w, height=h), mr.render_aov(path, MI_VARIANT, width=w, height=h)
 
 
 def render_gridrt(scene, variant="gpu-ii", structure="uniform"):

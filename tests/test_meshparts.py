@@ -29,7 +29,7 @@ PATHS = [p for p in scene_paths() if "million" not in p]  # stress_million: 1M t
 @pytest.fixture(autouse=True)
 def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv(meshparts.CACHE_ENV, str(tmp_path / "cache"))
-    if mi.variant() is None:
+    if mi.variant() != "llvm_ad_rgb":
         mi.set_variant("llvm_ad_rgb")
 
 

@@ -22,6 +22,23 @@ def test_srgb_transfer_points():
     assert y[3] == pytest.approx(1.0) and y[4] == pytest.approx(1.0) and y[5] == 0
 
 
+def test_srgb_agrees_with_mitsuba_and_gridrt():
+    """The gate's own sRGB curve is Mitsuba's ``linear_to_srgb`` (float32) and gridrt's encoder."""
+    import gridrt  # noqa: F401  (before mitsuba)
+    from gridrt.image import srgb_encode
+    mi = pytest.importorskip("mitsuba")
+    x = np.linspace(0.0, 1.0, 4097)
+    variant = mi.variant()
+    mi.set_variant("scalar_rgb")
+    try:
+        theirs = np.array([mi.math.linear_to_srgb(float(v)) for v in x])
+    finally:
+        if variant is not None:
+            mi.set_variant(variant)
+    assert np.abs(M.srgb(x) - theirs).max() < 1e-6
+    assert np.array_equal(M.srgb(x), srgb_encode(x))
+
+
 def test_identical_images():
     a = _img()
     assert M.ssim(a, a) == pytest.approx(1.0)

@@ -1,7 +1,8 @@
 """The Mitsuba reference against closed forms: camera rays, sampling, and each term of docs/whitted.md.
 
-All scenes are built by hand (numpy geometry, gridrt.Scene) and rendered at small resolutions on
-llvm_ad_rgb, or on the variant named by $GRIDRT_MITSUBA_VARIANT (cuda_ad_rgb on a GPU machine).
+All scenes are built by hand (numpy geometry, gridrt.Scene), written as scene files (the reference
+reads files only: tests/scenefiles.py) and rendered at small resolutions on llvm_ad_rgb, or on the
+variant named by $GRIDRT_MITSUBA_VARIANT (cuda_ad_rgb on a GPU machine).
 """
 from __future__ import annotations
 
@@ -13,9 +14,24 @@ import pytest
 import gridrt  # noqa: F401  (before mitsuba)
 from gridrt import Camera, Light, Material, Scene
 
+from tests.scenefiles import write_scene
+
 mr = pytest.importorskip("harness.mitsuba_ref")
 
 VARIANT = os.environ.get("GRIDRT_MITSUBA_VARIANT", "llvm_ad_rgb")
+_FOLDERS = {}
+
+
+@pytest.fixture(autouse=True)
+def _scene_folder(tmp_path):
+    _FOLDERS["now"] = tmp_path
+    _FOLDERS["count"] = 0
+
+
+def as_file(scene: Scene) -> str:
+    """The scene written as a scene file in the test's temporary folder."""
+    _FOLDERS["count"] += 1
+    return write_scene(scene, _FOLDERS["now"] / f"s{_FOLDERS['count']}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -77,11 +93,10 @@ def test_sensor_rays_equal_primary_rays(cam, spp):
     camera = CAMERAS[cam]
     scene = _scene_for(camera, spp)
     o, d = camera.primary_rays(spp)
-    mo, md = mr.sensor_rays(scene, spp, VARIANT)
+    mo, md, near = mr.sensor_rays(as_file(scene), spp, VARIANT)
     assert md.shape == d.shape
     assert angle(md, d).max() < 1e-5
     # origins: on the near plane, i.e. the eye plus near / cos along the ray
-    near, _ = mr.clip_planes(scene)
     _, _, f = camera.basis()
     expect = camera.eye + d * (near / (d.astype(np.float64) @ f))[:, None]
     assert np.abs(mo - expect).max() < 1e-5 * (1 + np.abs(camera.eye).max())
@@ -90,7 +105,7 @@ def test_sensor_rays_equal_primary_rays(cam, spp):
 def test_sensor_is_not_mirrored():
     """The top-left pixel looks up and to the left of the view axis."""
     camera = CAMERAS[0]
-    _, md = mr.sensor_rays(_scene_for(camera), 1, VARIANT)
+    _, md, _ = mr.sensor_rays(as_file(_scene_for(camera)), 1, VARIANT)
     r, u, _ = camera.basis()
     assert md[0] @ r < 0 and md[0] @ u > 0
     assert md[-1] @ r > 0 and md[-1] @ u < 0
@@ -100,7 +115,7 @@ def test_sensor_is_not_mirrored():
 def test_render_samples_strata_centres(spp):
     """mi.render's own pixel loop (sampler, film, filter) samples exactly the strata centres."""
     camera = CAMERAS[1]
-    img = mr.render_whitted(_scene_for(camera, spp), VARIANT, output="direction")
+    img = mr.render_whitted(as_file(_scene_for(camera, spp)), VARIANT, output="direction")
     _, d = camera.primary_rays(spp)
     expect = (0.5 + 0.5 * d.astype(np.float64)).reshape(camera.height, camera.width, spp * spp, 3).mean(2)
     assert img.shape == (camera.height, camera.width, 3)
@@ -125,7 +140,7 @@ def test_inside_sphere_is_kd(normals):
     The faces are wound outward; seen from inside, Ng and the (outward) vertex normals are
     flipped together to face the ray.
     """
-    img = mr.render_whitted(_inside_sphere(normals), VARIANT)
+    img = mr.render_whitted(as_file(_inside_sphere(normals)), VARIANT)
     assert np.abs(img - 0.5).max() < 1e-4
 
 
@@ -133,7 +148,7 @@ def test_shading_normal_flip_follows_geometric_normal():
     """Inward vertex normals on outward-wound faces: seen from inside, Ng faces away from the ray,
     so both flip and N ends up pointing outward, away from the light: black (the flip is decided
     by Ng alone, not by N)."""
-    img = mr.render_whitted(_inside_sphere("inward", level=3), VARIANT)
+    img = mr.render_whitted(as_file(_inside_sphere("inward", level=3)), VARIANT)
     assert np.abs(img).max() == 0.0
 
 
@@ -153,14 +168,14 @@ def _mirror_scene(kr=1.0, max_depth=5, ray_tree="list") -> Scene:
 
 @pytest.mark.parametrize("ray_tree", ["list", "tree"])
 def test_mirror_shows_wall(ray_tree):
-    img = mr.render_whitted(_mirror_scene(ray_tree=ray_tree), VARIANT)
+    img = mr.render_whitted(as_file(_mirror_scene(ray_tree=ray_tree)), VARIANT)
     assert np.abs(img - np.array([0.2, 0.6, 0.9], np.float32)).max() < 1e-6
-    half = mr.render_whitted(_mirror_scene(kr=0.5, ray_tree=ray_tree), VARIANT)
+    half = mr.render_whitted(as_file(_mirror_scene(kr=0.5, ray_tree=ray_tree)), VARIANT)
     assert np.abs(half - 0.5 * np.array([0.2, 0.6, 0.9], np.float32)).max() < 1e-6
 
 
 def test_max_depth_zero_casts_no_secondary_ray():
-    img = mr.render_whitted(_mirror_scene(max_depth=0), VARIANT)
+    img = mr.render_whitted(as_file(_mirror_scene(max_depth=0)), VARIANT)
     assert np.abs(img).max() == 0.0
 
 
@@ -214,7 +229,7 @@ def _expected_floor(scene: Scene, light, I, occluders, margin=0.02):
 def test_shadow_transmittance(occluders):
     """An occluder of opacity d leaves (1 - d) of the light; stacked ones multiply."""
     scene, info = _shadow_scene(occluders)
-    img = mr.render_whitted(scene, VARIANT)
+    img = mr.render_whitted(as_file(scene), VARIANT)
     expected, valid, shadowed = _expected_floor(scene, info["light"], info["I"], occluders)
     assert valid.sum() > 0.5 * valid.size and (valid & shadowed).sum() > 30
     for c in range(3):
@@ -225,7 +240,7 @@ def test_shadow_transmittance(occluders):
 def test_shadows_off_ignores_occluders():
     occluders = [(0.3, 1.0)]
     scene, info = _shadow_scene(occluders)
-    img = mr.render_whitted(scene, VARIANT, shadows=False)
+    img = mr.render_whitted(as_file(scene), VARIANT, shadows=False)
     expected, valid, shadowed = _expected_floor(scene, info["light"], info["I"], [(0.0, 1.0)])
     assert np.abs(img[..., 0] - expected)[valid].max() < 1e-4 * expected[valid].max()
 
@@ -280,7 +295,7 @@ def _through_slab(d, g):
 @pytest.mark.parametrize("ray_tree", ["list", "tree"])
 def test_glass_slab_displaces_by_snell(ray_tree):
     scene, g = _slab_scene(ray_tree=ray_tree)
-    img = mr.render_whitted(scene, VARIANT)
+    img = mr.render_whitted(as_file(scene), VARIANT)
     _, d = scene.camera.primary_rays(1)
     d = d.astype(np.float64)
     x_snell = _through_slab(d, g)[:, 0].reshape(scene.camera.height, scene.camera.width)
@@ -295,7 +310,7 @@ def test_glass_slab_displaces_by_snell(ray_tree):
     # and an index of refraction 1.3 instead of 1.5 moves the edge by more than a pixel per row
     wrong, _ = _slab_scene(ior=1.3, ray_tree=ray_tree)
     off_right = np.count_nonzero(np.abs(img - expect).max(-1) > 0.5)
-    off_wrong = np.count_nonzero(np.abs(mr.render_whitted(wrong, VARIANT) - expect).max(-1) > 0.5)
+    off_wrong = np.count_nonzero(np.abs(mr.render_whitted(as_file(wrong), VARIANT) - expect).max(-1) > 0.5)
     assert off_wrong >= off_right + scene.camera.height
 
 
@@ -323,8 +338,8 @@ def _prism_scene(ior):
 
 
 def test_total_internal_reflection():
-    assert np.abs(mr.render_whitted(_prism_scene(1.5), VARIANT) - np.array([0, 0, 1.0])).max() < 1e-6
-    assert np.abs(mr.render_whitted(_prism_scene(1.3), VARIANT) - np.array([1.0, 0, 0])).max() < 1e-6
+    assert np.abs(mr.render_whitted(as_file(_prism_scene(1.5)), VARIANT) - np.array([0, 0, 1.0])).max() < 1e-6
+    assert np.abs(mr.render_whitted(as_file(_prism_scene(1.3)), VARIANT) - np.array([1.0, 0, 0])).max() < 1e-6
 
 
 def test_ray_tree_follows_both_rays():
@@ -337,17 +352,17 @@ def test_ray_tree_follows_both_rays():
     cam = Camera(eye=[0, 0, 0], target=[0, 0, -1], fov=30, width=8, height=6)
     scene = assemble([(*pane, 0), (*front, 1), (*behind, 2)], materials=mats, camera=cam,
                      ambient=[1, 1, 1], ray_tree="tree", max_depth=3)
-    img = mr.render_whitted(scene, VARIANT)
+    img = mr.render_whitted(as_file(scene), VARIANT)
     assert np.abs(img - np.array([0.25, 1.0, 0.0])).max() < 1e-6
     # max_depth 0: only the pane's own (black) local term
-    assert np.abs(mr.render_whitted(scene.replace(max_depth=0), VARIANT)).max() == 0.0
+    assert np.abs(mr.render_whitted(as_file(scene.replace(max_depth=0)), VARIANT)).max() == 0.0
 
 
 def test_list_and_tree_agree_on_list_scene():
     scene, _ = _shadow_scene([(0.3, 1.0)])
     scene = scene.replace(camera=Camera(eye=[0, 2.5, 2], target=[0, 0, 0], fov=40, width=24, height=16))
-    a = mr.render_whitted(scene, VARIANT)
-    b = mr.render_whitted(scene.replace(ray_tree="tree"), VARIANT)
+    a = mr.render_whitted(as_file(scene), VARIANT)
+    b = mr.render_whitted(as_file(scene.replace(ray_tree="tree")), VARIANT)
     assert a.max() > 0
     assert np.abs(a - b).max() < 1e-6
 
@@ -360,7 +375,7 @@ def test_specular_phong_term():
     cam = Camera(eye=[0, 0, 0], target=[0, 0, -1], fov=60, width=16, height=12)
     scene = Scene(vertices=v, faces=f, materials=mats, material_ids=0, camera=cam, ambient=[0.5, 0.5, 0.5],
                   lights=[Light(position=light, intensity=[3, 3, 3])])
-    img = mr.render_whitted(scene, VARIANT)
+    img = mr.render_whitted(as_file(scene), VARIANT)
     _, d = cam.primary_rays(1)
     d = d.astype(np.float64)
     p = d * (-2 / d[:, 2])[:, None]
@@ -388,7 +403,7 @@ def test_aov_t_and_triangle_ids():
     f = np.concatenate([left[1], right[1] + 4])
     scene = Scene(vertices=v, faces=f, materials=[Material("a"), Material("b")], material_ids=[1, 0, 0, 1],
                   camera=Camera(eye=[0, 0, 0], target=[0, 0, -1], fov=60, width=20, height=10))
-    aov = mr.render_aov(scene, VARIANT)
+    aov = mr.render_aov(as_file(scene), VARIANT)
     _, d = scene.camera.primary_rays(1)
     d = d.astype(np.float64)
     t_expect = np.where(d[:, 0] < 0, -2 / d[:, 2], -3 / d[:, 2])
@@ -415,7 +430,7 @@ def test_integrator_needs_bind():
     scene = _scene_for(CAMERAS[0])
     integrator = mi.load_dict({"type": "whitted"})
     with pytest.raises(Exception) as info:
-        mi.render(mr.to_mitsuba(scene), integrator=integrator, spp=1)
+        mi.render(mr.to_mitsuba(mr.scene_file(as_file(scene))).scene, integrator=integrator, spp=1)
     chain, e = [], info.value
     while e is not None:  # mi.render wraps the integrator's error
         chain.append(str(e))
@@ -424,22 +439,28 @@ def test_integrator_needs_bind():
 
 
 def test_to_mitsuba_layout():
-    """One mesh per used material with that material's faces, normals kept, one emitter per light."""
+    """One shape per used material with that material's faces and Mitsuba's normals, one emitter
+    per light, and a shape table that maps every hit back to its scene triangle."""
     v, f, n = icosphere(1)
     mids = np.arange(len(f)) % 3
     mids[mids == 1] = 2  # material 1 unused
     scene = Scene(vertices=v, faces=f, normals=n, material_ids=mids, camera=CAMERAS[0],
-                  materials=[Material("a"), Material("b"), Material("c")],
+                  materials=[Material("a", kd=0.1), Material("b", kd=0.2), Material("c", kd=0.3)],
                   lights=[Light([0, 3, 0], [1, 1, 1]), Light([1, 3, 0], [2, 2, 2])])
-    mi_scene = mr.to_mitsuba(scene, variant=VARIANT)
-    shapes = {s.id(): s for s in mi_scene.shapes()}
-    assert sorted(shapes) == ["mat0", "mat2"]
-    assert shapes["mat0"].face_count() == np.count_nonzero(mids == 0)
-    assert shapes["mat2"].face_count() == np.count_nonzero(mids == 2)
+    mr.set_variant(VARIANT)
+    ms = mr.to_mitsuba(mr.scene_file(as_file(scene)))
+    shapes = {s.id(): s for s in ms.scene.shapes()}
+    assert sorted(shapes) == ["shape0", "shape1"]
+    assert np.array_equal(np.float32([s.material.kd[0] for s in ms.file.shapes]), np.float32([0.1, 0.3]))
+    assert shapes["shape0"].face_count() == np.count_nonzero(mids == 0)
+    assert shapes["shape1"].face_count() == np.count_nonzero(mids == 2)
     assert all(s.has_vertex_normals() for s in shapes.values())
-    assert len(mi_scene.emitters()) == 2
-    table = mr.ShapeTable.build(mi_scene, scene)
+    assert len(ms.scene.emitters()) == 2
+    table = mr.ShapeTable.build(ms)
     assert sorted(table.triangle_ids.tolist()) == list(range(len(f)))
-    for slot, k in enumerate(table.slot_material):
-        ids = table.triangle_ids[table.slot_base[slot]:][:np.count_nonzero(mids == k)]
-        assert np.all(mids[ids] == k)
+    for k, shape in enumerate(ms.file.shapes):
+        ids = table.triangle_ids[table.slot_base[k]:][:len(shape.triangles)]
+        assert np.all(mids[ids] == (0, 2)[k])
+        params = mr.mi.traverse(shapes[f"shape{k}"])
+        corners = np.array(params["vertex_positions"]).reshape(-1, 3)[np.array(params["faces"]).reshape(-1, 3)]
+        assert np.array_equal(corners, v[f[ids]])
