@@ -42,6 +42,18 @@ def _mitsuba_triangles(part):
     return v[f], n
 
 
+def _assert_part_is(part, mesh, normal_tol: float):
+    """The part as Mitsuba loads it has ``mesh``'s triangles ``part.triangles`` (a gridrt Scene or
+    Mesh): corners bit for bit, normals to ``normal_tol``; a part without normals loads with face
+    normals."""
+    corners, normals = _mitsuba_triangles(part)
+    assert np.array_equal(corners, mesh.vertices[mesh.faces[part.triangles]])
+    if part.has_normals:
+        assert np.abs(normals - mesh.normals[mesh.faces[part.triangles]]).max() < normal_tol
+    else:
+        assert part.mitsuba_dict()["face_normals"] is True
+
+
 def _same_material(a: MtlMaterial, g) -> bool:
     return (all(np.array_equal(np.float32(getattr(a, k)), getattr(g, k).astype(np.float32)) for k in ("ka", "kd", "ks"))
             and all(np.float32(getattr(a, k)) == np.float32(getattr(g, k))
@@ -59,12 +71,8 @@ def test_parts_give_gridrts_triangles_normals_and_materials(path):
     seen = np.concatenate([p.triangles for p in mesh.parts])
     assert np.array_equal(np.sort(seen), np.arange(scene.num_triangles))  # each triangle once
     for part in mesh.parts:
-        corners, normals = _mitsuba_triangles(part)
-        assert np.array_equal(corners, scene.vertices[scene.faces[part.triangles]])
-        if part.has_normals:
-            assert np.abs(normals - scene.normals[scene.faces[part.triangles]]).max() < 2e-7
-        else:
-            assert scene.normals is None
+        _assert_part_is(part, scene, 2e-7)
+        assert part.has_normals or scene.normals is None
         names = {scene.materials[k].name for k in np.unique(scene.material_ids[part.triangles])}
         assert names == {objects[0].get("material", part.material)}
 
@@ -85,12 +93,7 @@ def test_polygons_negative_indices_and_faces_without_normals(tmp_path):
     assert [p.triangles.tolist() for p in mesh.parts] == [[0], [1, 2, 6], [3, 4], [5]]
     ref = read_obj(tmp_path / "m.obj")
     for part in mesh.parts:
-        corners, normals = _mitsuba_triangles(part)
-        assert np.array_equal(corners, ref.vertices[ref.faces[part.triangles]])
-        if part.has_normals:
-            assert np.abs(normals - ref.normals[ref.faces[part.triangles]]).max() < 1e-7
-        else:
-            assert part.mitsuba_dict()["face_normals"] is True
+        _assert_part_is(part, ref, 1e-7)
 
 
 def test_parts_are_cached_by_the_source_bytes(tmp_path):
