@@ -45,8 +45,8 @@ def main(argv=None) -> int:
         q = gridrt.HitQuery(scene, a.intersector, grid="auto" if g == "auto" else int(g), backend=a.backend,
                             skip_empty=skip, structure=structure)
         O, D = q.device_rays(o, d)
-        *_, tested, stepped, iters = q.traverser.closest(O, D, count=True)
-        tested, stepped, iters = tested.numpy(), stepped.numpy(), iters.numpy()
+        _, work = q.traverser.closest(O, D, count=True)
+        tested, stepped, iters = work.tested.numpy(), work.stepped.numpy(), work.iterations.numpy()
         inside = iters > 0
         n = len(iters) // a.lanes * a.lanes
         packets = iters[:n].reshape(-1, a.lanes)

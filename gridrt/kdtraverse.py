@@ -25,7 +25,9 @@ import drjit as dr
 
 from . import intersectors as isect
 from .kdtree import LEAF, KdTree
-from .traverse import INVALID, SAME_CROSSING, TESTS_PER_ITERATION, Traverser, hit_bounds
+from .dda import Work
+from .traverse import TESTS_PER_ITERATION
+from .visitors import Closest, Collect, Occluded, Transmittance
 
 
 NODE_STEPS = {"llvm": 2, "cuda": 2}
@@ -93,19 +95,6 @@ class _State:
     sp: object
 
 
-@dataclass
-class _Shadow:
-    trans: object
-    last_t: object
-    alive: object
-
-
-@dataclass
-class _Collect:
-    total: object
-    alive: object
-
-
 class KdTraverser:
     """Hit queries over one device kd-tree, the four of ``gridrt.traverse.Traverser``.
 
@@ -117,38 +106,38 @@ class KdTraverser:
 
     def __init__(self, storage, nodes: KdNodes, kc: KdConstants, intersector: str, per_iteration: int | None = None,
                  node_steps: int | None = None):
-        self.s, self.nodes, self.kc, self.name = storage, nodes, kc, intersector
+        self.storage, self.nodes, self.constants, self.name = storage, nodes, kc, intersector
         self.isect = isect.get(intersector)
-        self.t = storage.t
-        backend = dr.backend_v(self.t.Float).name.lower()
+        self.types = storage.t
+        backend = dr.backend_v(self.types.Float).name.lower()
         self.per_iteration = TESTS_PER_ITERATION[backend] if per_iteration is None else int(per_iteration)
         self.node_steps = NODE_STEPS[backend] if node_steps is None else int(node_steps)
 
     # -- set-up and node steps -----------------------------------------------------------------
     def _box(self, o, d, tmin, tmax, active):
         """(ok, t0, t1): the ray's interval inside the root box, in double precision."""
-        F64 = dr.float64_array_t(self.t.Float)
+        F64 = dr.float64_array_t(self.types.Float)
         t0, t1 = F64(tmin), F64(tmax)
         for a in range(3):
             oa, inv = F64(o[a]), dr.rcp(F64(d[a]))
-            ta, tb = (F64(self.kc.lo[a]) - oa) * inv, (F64(self.kc.hi[a]) - oa) * inv
-            inside = (oa >= F64(self.kc.lo[a])) & (oa <= F64(self.kc.hi[a]))
+            ta, tb = (F64(self.constants.lo[a]) - oa) * inv, (F64(self.constants.hi[a]) - oa) * inv
+            inside = (oa >= F64(self.constants.lo[a])) & (oa <= F64(self.constants.hi[a]))
             zero = F64(d[a]) == 0
             t0 = dr.maximum(t0, dr.select(zero, dr.select(inside, -dr.inf, dr.inf), dr.minimum(ta, tb)))
             t1 = dr.minimum(t1, dr.select(zero, dr.select(inside, dr.inf, -dr.inf), dr.maximum(ta, tb)))
         finite = dr.all(dr.isfinite(o)) & dr.all(dr.isfinite(d)) & dr.any(d != 0)
-        return self.t.m.Bool(active) & finite & (t0 <= t1), self.t.Float(t0), self.t.Float(t1)
+        return self.types.m.Bool(active) & finite & (t0 <= t1), self.types.Float(t0), self.types.Float(t1)
 
     def _start(self, o, d, tmin, tmax, active):
-        m = self.t.m
+        m = self.types.m
         ok, t0, t1 = self._box(o, d, tmin, tmax, active)
         z = m.UInt32(0)
         return _State(ok, m.UInt32(0), t0, t1, z, z, m.Bool(False), m.UInt32(0))
 
     def _stack(self):
         """Per-lane stack of (node, t_near, t_far) of subtrees still to visit, one slot a level."""
-        n = self.kc.depth
-        return dr.alloc_local(self.t.m.UInt32, n), dr.alloc_local(self.t.Float, n), dr.alloc_local(self.t.Float, n)
+        n = self.constants.depth
+        return dr.alloc_local(self.types.m.UInt32, n), dr.alloc_local(self.types.Float, n), dr.alloc_local(self.types.Float, n)
 
     def _step(self, st: _State, o, d, inv, stack, best_t=None) -> _State:
         """The node step of an iteration, for lanes with no triangle of their leaf left.
@@ -183,7 +172,7 @@ class KdTraverser:
         """One level down for the lanes ``down``: a leaf gives its (start, end) range; an inner
         node sends the lane to the child it meets first, pushing the other where the ray crosses
         both (the same split distance ends the near interval and starts the far one)."""
-        m, F = self.t.m, self.t.Float
+        m, F = self.types.m, self.types.Float
         snode, stn, stf = stack
         node, tn, tf, sp = st.node, st.tn, st.tf, st.sp
         rec = dr.gather(m.Array2u, self.nodes.nodes, node, down)
@@ -233,82 +222,67 @@ class KdTraverser:
         enter |= done
         return _State(st.search, node, tn, tf, k, end, st.at_leaf | enter, sp)
 
-    # -- queries -------------------------------------------------------------------------------
+    # -- the walk and the queries -----------------------------------------------------------------
+    def owns(self, node, v0, v1, v2, u, v, active):
+        """Where (within ``active``) leaf ``node`` holds the crossing at barycentrics (u, v): its
+        point, rebuilt from the triangle in double precision (not from the ray's rounded t), lies
+        in this leaf (``_leaf_of``), so a triangle in several leaves is counted once."""
+        F64 = dr.float64_array_t(self.types.Float)
+        V64 = dr.float64_array_t(self.types.Vec3)
+        uu, vv = F64(u), F64(v)
+        p = V64(v0) * (1.0 - uu - vv) + V64(v1) * uu + V64(v2) * vv
+        return active & (self._leaf_of(p, active) == node)
+
     @dr.syntax
+    def _walk(self, visitor, o, d, tmin, tmax, active, work=None, label="kd"):
+        """Hand every reference of every leaf the ray crosses in [tmin, tmax] to the visitor
+        (``gridrt.visitors``; ``where`` is the leaf's node): (result, work). One fused loop; a
+        query that counts crossings (not ``visitor.fused``) tests one reference per iteration."""
+        m = self.types.m
+        inv = dr.rcp(d)
+        st = self._start(o, d, tmin, tmax, active)
+        stack = self._stack()
+        state = visitor.start()
+        per_iteration = self.per_iteration if visitor.fused else 1
+        while dr.hint(st.search, label=label):
+            if work is not None:
+                work.iterations += 1
+                work.stepped += m.UInt32(st.search & (st.k >= st.end))
+            st = self._step(st, o, d, inv, stack, visitor.horizon(state))
+            for _ in range(per_iteration):
+                if st.search & (st.k < st.end):
+                    state, go_on = visitor.visit(state, st.k, st.node, st.search)
+                    if go_on is not None:
+                        st.search &= go_on
+                    st.k += 1
+                    if work is not None:
+                        work.tested += 1
+        return visitor.result(state), work
+
+    def _visitor(self, kind, o, d, tmin, tmax, *args):
+        return kind(self.storage, self.isect, o, d, tmin, tmax, self.owns, *args)
+
     def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True, count=False):
-        """Closest hit: (hit Bool, t Float, tri UInt32 (INVALID on miss), u, v).
+        """Closest hit: a ``TriangleHit``; count=True returns (TriangleHit, Work), the work per ray:
+        triangles tested, node steps and loop iterations, as ``Traverser.closest`` counts them."""
+        work = Work.zeros(self.types.m) if count else None
+        hit, work = self._walk(self._visitor(Closest, o, d, tmin, tmax), o, d, tmin, tmax, active, work, "kd-closest")
+        return (hit, work) if count else hit
 
-        count=True appends the work per ray: triangles tested, node steps and loop iterations
-        (UInt32 each), as ``Traverser.closest`` counts triangles, cells and iterations.
-        """
-        m, F = self.t.m, self.t.Float
-        ray = self.isect.prepare(o, d)
-        inv = dr.rcp(d)
-        lo_t, hi_t = hit_bounds(F, tmin, tmax)
-        st = self._start(o, d, tmin, tmax, active)
-        stack = self._stack()
-        best_t = F(dr.inf)
-        best_tri = m.UInt32(INVALID)
-        best_u = F(0)
-        best_v = F(0)
-        tested = m.UInt32(0)
-        steps = m.UInt32(0)
-        iterations = m.UInt32(0)
-        while st.search:
-            if count:
-                iterations += 1
-            if count:
-                steps += m.UInt32(st.search & (st.k >= st.end))
-            st = self._step(st, o, d, inv, stack, best_t)
-            for _ in range(self.per_iteration):
-                if st.search & (st.k < st.end):
-                    tri = self.s.ref(st.k)
-                    v0, v1, v2 = self.s.triangle(tri)
-                    hit, th, u, v = self.isect.test(ray, v0, v1, v2, lo_t, dr.minimum(hi_t, best_t))
-                    hit &= th < best_t
-                    best_t = dr.select(hit, th, best_t)
-                    best_tri = dr.select(hit, tri, best_tri)
-                    best_u = dr.select(hit, u, best_u)
-                    best_v = dr.select(hit, v, best_v)
-                    st.k += 1
-                    if count:
-                        tested += 1
-        found = best_tri != INVALID
-        out = (found, dr.select(found, best_t, dr.inf), best_tri, best_u, best_v)
-        return out + (tested, steps, iterations) if count else out
-
-    @dr.syntax
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
-        """Any hit in [tmin, tmax]: Bool. One loop, as ``closest``."""
-        m, F = self.t.m, self.t.Float
-        ray = self.isect.prepare(o, d)
-        inv = dr.rcp(d)
-        lo_t, hi_t = hit_bounds(F, tmin, tmax)
-        st = self._start(o, d, tmin, tmax, active)
-        stack = self._stack()
-        blocked = m.Bool(False)
-        while st.search:
-            st = self._step(st, o, d, inv, stack)
-            for _ in range(self.per_iteration):
-                if st.search & (st.k < st.end):
-                    tri = self.s.ref(st.k)
-                    v0, v1, v2 = self.s.triangle(tri)
-                    hit, th, u, v = self.isect.test(ray, v0, v1, v2, lo_t, hi_t)
-                    blocked |= hit
-                    st.search &= ~hit
-                    st.k += 1
-        return blocked
+        """Any hit in [tmin, tmax]: Bool."""
+        return self._walk(self._visitor(Occluded, o, d, tmin, tmax), o, d, tmin, tmax, active, label="kd-occluded")[0]
 
     @dr.syntax
     def _leaf_of(self, p, active):
         """The leaf node holding points p (Vec3 of float64), descending by p[axis] < split as the
         build sends a triangle below a plane when its box starts below it (and above when it ends
         at or above it): the one leaf that owns a crossing at p, and one that holds its triangle."""
-        m = self.t.m
+        m = self.types.m
         F64 = type(p.x)
         node = m.UInt32(0)
         down = m.Bool(active)
-        while down:
+        while dr.hint(down, label="kd-leaf-of"):
             rec = dr.gather(m.Array2u, self.nodes.nodes, node, down)
             axis = rec.x & 3
             down &= axis != LEAF
@@ -317,77 +291,14 @@ class KdTraverser:
             node = dr.select(down, (rec.x >> 4) + m.UInt32(pa >= split), node)
         return node
 
-    @dr.syntax
-    def _crossings(self, o, d, tmin, tmax, active, visit, acc):
-        """Fold ``acc = visit(acc, tri, t, u, v, own)`` over every triangle test of every leaf the
-        ray crosses in [tmin, tmax], own True where the test hits and the leaf holds the crossing:
-        its point, rebuilt from the triangle in double precision (not from the ray's rounded t),
-        lies in this leaf (``_leaf_of``), so a triangle in several leaves is counted once.
-        ``visit`` may clear ``acc.alive`` to stop a lane (transmittance at 0). Returns acc."""
-        F = self.t.Float
-        F64 = dr.float64_array_t(F)
-        V64 = dr.float64_array_t(self.t.Vec3)
-        ray = self.isect.prepare(o, d)
-        inv = dr.rcp(d)
-        lo_t, hi_t = hit_bounds(F, tmin, tmax)
-        st = self._start(o, d, tmin, tmax, active)
-        stack = self._stack()
-        while st.search:
-            st = self._step(st, o, d, inv, stack)
-            testing = st.search & (st.k < st.end)
-            tri = self.s.ref(st.k, testing)
-            v0, v1, v2 = self.s.triangle(tri, testing)
-            hit, th, u, v = self.isect.test(ray, v0, v1, v2, lo_t, hi_t)
-            own = testing & hit
-            uu, vv = F64(u), F64(v)
-            p = V64(v0) * (1.0 - uu - vv) + V64(v1) * uu + V64(v2) * vv
-            own &= self._leaf_of(p, own) == st.node
-            acc = visit(acc, tri, th, u, v, own)
-            st.search &= acc.alive
-            st.k = dr.select(testing, st.k + 1, st.k)
-        return acc
-
     def transmittance(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
         """Product of (1 - opacity) over every triangle crossed in [tmin, tmax]: Float."""
-        F = self.t.Float
-
-        def visit(acc, tri, th, u, v, own):
-            # A ray through a shared edge or vertex hits every triangle there at one t.
-            own &= dr.abs(th - acc.last_t) > SAME_CROSSING * dr.abs(th)
-            mat = self.s.material(self.s.face_material(tri, own), own)
-            trans = dr.select(own, acc.trans * (1.0 - mat.opacity), acc.trans)
-            return _Shadow(trans, dr.select(own, th, acc.last_t), acc.alive & (trans > 0))
-
-        acc = _Shadow(F(1.0), F(-dr.inf), self.t.m.Bool(True))
-        return self._crossings(o, d, tmin, tmax, active, visit, acc).trans
+        return self._walk(self._visitor(Transmittance, o, d, tmin, tmax), o, d, tmin, tmax, active,
+                          label="kd-transmittance")[0]
 
     def collect(self, o, d, tmin, tmax, out_t, out_tri, out_u, out_v, counts, capacity: int, active=True):
         """The ``capacity`` closest crossings in [tmin, tmax], ordered by t, in per-ray slots, as
         ``Traverser.collect``: out_* flat (R * capacity,) buffers filled with the padding, counts
         (R,) set to the number of crossings. Each is inserted at its place as it is found."""
-        m, F = self.t.m, self.t.Float
-        idx = dr.arange(m.UInt32, dr.width(counts))
-        base = idx * capacity
-        dr.make_opaque(out_t, out_tri, out_u, out_v)
-        bufs = (out_t, out_tri, out_u, out_v)
-
-        @dr.syntax
-        def visit(acc, tri, th, u, v, own, capacity=capacity, base=base, bufs=bufs, F=F, self=self):
-            out_t, out_tri, out_u, out_v = bufs
-            kept = dr.minimum(acc.total, capacity)   # every crossing is kept until the slots are full
-            total = acc.total
-            if own:
-                total += 1
-                full = kept == capacity
-                take = ~full | (th < dr.gather(F, out_t, base + (capacity - 1), full))
-                if take:
-                    j = dr.select(full, capacity - 1, kept)
-                    j = Traverser._make_room(self, bufs, base, j, th)
-                    dr.scatter(out_t, th, base + j)
-                    dr.scatter(out_tri, tri, base + j)
-                    dr.scatter(out_u, u, base + j)
-                    dr.scatter(out_v, v, base + j)
-            return _Collect(total, acc.alive)
-
-        acc = self._crossings(o, d, tmin, tmax, active, visit, _Collect(m.UInt32(0), m.Bool(True)))
-        dr.scatter(counts, acc.total, idx)
+        visitor = self._visitor(Collect, o, d, tmin, tmax, out_t, out_tri, out_u, out_v, counts, capacity)
+        self._walk(visitor, o, d, tmin, tmax, active, label="kd-collect")

@@ -291,7 +291,7 @@ class Renderer:
 
     def primary_hits(self) -> tuple[np.ndarray, np.ndarray]:
         """First hits of the pixel-centre rays: t (H, W) float32 (inf on miss), tri (H, W) int32 (-1)."""
-        traverser = self.shader().tr
+        traverser = self.shader().traverser
         o, d = self._rays(1)
         hit, t, tri, u, v = traverser.closest(o, d)
         dr.eval(t, tri)  # one trace for both

@@ -26,13 +26,15 @@ from .traverse import GridConstants, Traverser
 
 class Traversal(Protocol):
     """The four queries of a structure over device arrays. o, d: Vec3 of the compute precision;
-    tmin, tmax: floats or Float; active: Bool. ``s`` is the storage (triangles, normals and
-    materials for shading), ``t`` its ``gridrt.layout.Types``."""
-    s: Any
-    t: Any
+    tmin, tmax: floats or Float; active: Bool. ``storage`` is the storage (triangles, normals and
+    materials for shading), ``types`` its ``gridrt.layout.Types``. Each query is a visitor of
+    ``gridrt.visitors`` walked through the structure's cells or leaves."""
+    storage: Any
+    types: Any
 
     def closest(self, o, d, tmin=0.0, tmax=dr.inf, active=True, count=False):
-        """(hit, t, tri (INVALID on miss), u, v); count=True appends (tested, steps, iterations)."""
+        """A ``gridrt.visitors.TriangleHit`` (valid, t, tri (INVALID on miss), u, v); count=True
+        returns (TriangleHit, ``gridrt.dda.Work``): tests, steps and iterations per ray."""
 
     def occluded(self, o, d, tmin=0.0, tmax=dr.inf, active=True):
         """Bool: any hit in [tmin, tmax]."""
@@ -41,7 +43,8 @@ class Traversal(Protocol):
         """Float: product of (1 - opacity) over the crossings in [tmin, tmax], each counted once."""
 
     def collect(self, o, d, tmin, tmax, out_t, out_tri, out_u, out_v, counts, capacity: int, active=True):
-        """Every crossing, unordered, into per-ray slots of flat (R * capacity,) buffers; counts (R,)."""
+        """The closest ``capacity`` crossings, ordered by t, into per-ray slots of flat
+        (R * capacity,) buffers; counts (R,) set to the number of crossings."""
 
 
 @dataclass(frozen=True)

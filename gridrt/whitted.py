@@ -43,10 +43,10 @@ class Shader:
 
     def __init__(self, scene: Scene, traverser: Traverser, opaque: dict | None = None, general: bool = False,
                  compact: bool = False):
-        self.tr = traverser
+        self.traverser = traverser
         self.compact = bool(compact)
-        self.s = traverser.s
-        self.t = traverser.t
+        self.s = traverser.storage
+        self.t = traverser.types
         self.features = self.compiled_features(scene, general)
         self.max_depth = scene.max_depth
         c = opaque if opaque is not None else self.constants(scene, lambda x: self.t.Vec3(*x))
@@ -130,8 +130,8 @@ class Shader:
         """
         def trace(o, sdir, dist, lit):
             if self.features["transmittance"]:
-                return self.tr.transmittance(o, sdir, 0.0, dist, lit)
-            return dr.select(self.tr.occluded(o, sdir, 0.0, dist, lit), 0.0, 1.0)
+                return self.traverser.transmittance(o, sdir, 0.0, dist, lit)
+            return dr.select(self.traverser.occluded(o, sdir, 0.0, dist, lit), 0.0, 1.0)
         if not self.compact:
             return trace(o, sdir, dist, lit)
         dr.eval(o, sdir, dist, lit)  # one kernel for all, before compress and the gathers read them
@@ -208,7 +208,7 @@ class Shader:
         weight = dr.full(F, 1.0, n)
         real = self.t.m.Bool(True)
         for depth in range(self.max_depth + 1 if self.bounces else 1):
-            hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, real)
+            hit, th, tri, u, v = self.traverser.closest(o, d, 0.0, dr.inf, real)
             h = self.surface(tri, u, v, d, hit)
             dr.eval(hit, h)
             if not self.bounces:
@@ -241,7 +241,7 @@ class Shader:
         refraction = m.UInt32(0)
         if self.bounces:
             while alive:
-                hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, alive)
+                hit, th, tri, u, v = self.traverser.closest(o, d, 0.0, dr.inf, alive)
                 radiance += dr.select(alive & ~hit, self.background * weight, 0.0)
                 alive &= hit
                 h = self.surface(tri, u, v, d, alive)
@@ -258,7 +258,7 @@ class Shader:
                 d = nd
                 weight *= w
         else:
-            hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, alive)
+            hit, th, tri, u, v = self.traverser.closest(o, d, 0.0, dr.inf, alive)
             h = self.surface(tri, u, v, d, hit)
             radiance = dr.select(hit, self.local(h, d, hit), self.background)
             if count:
@@ -283,7 +283,7 @@ class Shader:
         for level in range(self.max_depth + 1):
             if dr.width(pixel) == 0:
                 break
-            hit, th, tri, u, v = self.tr.closest(o, d, 0.0, dr.inf, True)
+            hit, th, tri, u, v = self.traverser.closest(o, d, 0.0, dr.inf, True)
             h = self.surface(tri, u, v, d, hit)
             kinds["shadow"] = kinds.get("shadow", 0) + int(dr.sum(self.shadow_rays(h, hit))[0])
             contrib = dr.select(hit, self.local(h, d, hit), self.background) * weight

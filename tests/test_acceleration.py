@@ -76,10 +76,10 @@ def test_kdtree_cuts_away_the_empty_space_around_a_small_object():
     o = np.tile(np.float32([0, 0, 5]), (2000, 1))
     d = (rng.uniform(-0.1, 0.1, (2000, 3)) - [0, 0, 1]).astype(np.float32)
     O, D = q.device_rays(o, d)
-    hit, t, tri, u, v, tested, steps, iters = q.traverser.closest(O, D, count=True)
-    assert hit.numpy().all()
-    assert tested.numpy().mean() < 0.05 * len(F)
-    assert steps.numpy().max() <= 4 * (q.grid.depth + 1)
+    hit, work = q.traverser.closest(O, D, count=True)
+    assert hit.valid.numpy().all()
+    assert work.tested.numpy().mean() < 0.05 * len(F)
+    assert work.stepped.numpy().max() <= 4 * (q.grid.depth + 1)
 
 
 def test_kdtree_counting_work_leaves_hits_unchanged():
@@ -88,10 +88,10 @@ def test_kdtree_counting_work_leaves_hits_unchanged():
     o, d = random_rays((V, F), 3000, seed=5)
     O, D = q.device_rays(o, d)
     plain = q.traverser.closest(O, D)
-    counted = q.traverser.closest(O, D, count=True)
-    for a, b in zip(plain, counted[:5]):
+    counted, work = q.traverser.closest(O, D, count=True)
+    for a, b in zip(plain, counted):
         assert np.array_equal(a.numpy(), b.numpy())
-    hit, tested, steps, iters = plain[0].numpy(), counted[5].numpy(), counted[6].numpy(), counted[7].numpy()
+    hit, tested, steps, iters = plain.valid.numpy(), work.tested.numpy(), work.stepped.numpy(), work.iterations.numpy()
     assert np.all(tested[hit] >= 1)
     n, k = q.traverser.per_iteration, q.traverser.node_steps
     # an iteration tests up to n triangles after up to k node steps (one node step a leaf's exit)

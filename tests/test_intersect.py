@@ -392,7 +392,7 @@ def test_intersector_registry_has_no_fall_through():
     q = gridrt.HitQuery((V, F), backend="llvm")
     assert q.traverser.name == "watertight"  # the default
     with pytest.raises(ValueError, match="unknown intersector 'bogus'"):
-        Traverser(q.storage, q.traverser.gc, "bogus")
+        Traverser(q.storage, q.traverser.constants, "bogus")
 
 
 def test_watertight_is_the_query_default():

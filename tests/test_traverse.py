@@ -13,10 +13,10 @@ def test_counting_work_leaves_hits_unchanged():
     d = (-o + rng.normal(0, 0.3, o.shape)).astype(np.float32)
     O, D = q.device_rays(o, d)
     plain = q.traverser.closest(O, D)
-    counted = q.traverser.closest(O, D, count=True)
-    for a, b in zip(plain, counted[:5]):
+    counted, work = q.traverser.closest(O, D, count=True)
+    for a, b in zip(plain, counted):
         assert np.array_equal(a.numpy(), b.numpy())
-    hit, tested, stepped, iters = plain[0].numpy(), counted[5].numpy(), counted[6].numpy(), counted[7].numpy()
+    hit, tested, stepped, iters = plain.valid.numpy(), work.tested.numpy(), work.stepped.numpy(), work.iterations.numpy()
     assert hit.mean() > 0.5
     assert np.all(tested[hit] >= 1)                 # a hit needs a test
     assert tested.max() <= len(f) * 36              # at most every reference of every cell
@@ -78,8 +78,8 @@ def test_skipping_steps_fewer_cells():
     for skip in (False, True):
         q = gridrt.HitQuery((v, f), "moller", grid=32, backend="llvm", skip_empty=skip)
         O, D = q.device_rays(o, d)
-        *_, tested, stepped, _ = q.traverser.closest(O, D, count=True)
-        counts[skip] = (tested.numpy(), stepped.numpy())
+        _, work = q.traverser.closest(O, D, count=True)
+        counts[skip] = (work.tested.numpy(), work.stepped.numpy())
     assert np.array_equal(counts[False][0], counts[True][0])     # the same triangles tested
     assert counts[True][1].sum() < 0.3 * counts[False][1].sum()
 
