@@ -1,7 +1,8 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads] [--scene Bunny ...]
-                                         [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|revision] [--scene Bunny ...]
+                                         [--against REV] [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N]
+                                         [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
 two triangle tests per loop iteration against one (``tests_per_iteration``); ``aligned``, storage
@@ -15,7 +16,9 @@ compacted shadow and secondary rays against one kernel (``Renderer(compact=...)`
 (``Renderer(llvm_block_size=...)``), against Dr.Jit's default (the hit rates set it around each
 call, as a ``HitQuery`` does not set it itself); ``threads``, Dr.Jit's thread pool at ``THREADS_ON``
 workers against its default (one per core; ``dr.set_thread_count``, set around every call, outside
-the time taken).
+the time taken); ``revision``, this tree's tracer against the ``gridrt`` package of git revision
+``--against REV`` (default ``main``), imported beside it in the same process (a change's before and
+after, timed in turn).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
@@ -41,12 +44,48 @@ sys.path.insert(0, ROOT)
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
          "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
          "compact": "compacted wavefront against one kernel", "block": "gridrt's LLVM block size against Dr.Jit's default",
-         "threads": "1 pool thread against the default"}
+         "threads": "1 pool thread against the default", "revision": "this tree's gridrt against --against REV's"}
 FRAMES_ONLY = ("tiles", "compact")
 """Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
 PER_CALL = ("block", "threads")
 """Knobs read at every kernel launch, not when a renderer is built: set around each timed call."""
 THREADS_ON = 1
+_REVISION = {}
+"""The ``gridrt`` package of the ``revision`` knob's other side: {'module': package}."""
+
+
+def load_revision(rev: str):
+    """The ``gridrt`` package of git revision ``rev`` as a package of its own (``gridrt_REV``),
+    unpacked into a temporary folder; its modules import each other relatively."""
+    import importlib
+    import subprocess
+    import tempfile
+    sha = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", rev], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    name = f"gridrt_{sha}"
+    folder = tempfile.mkdtemp(prefix="gridrt-rev-")
+    tar = subprocess.run(["git", "-C", ROOT, "archive", sha, "gridrt"], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", folder], input=tar, check=True)
+    os.rename(os.path.join(folder, "gridrt"), os.path.join(folder, name))
+    sys.path.insert(0, folder)
+    _REVISION["module"] = importlib.import_module(name)
+    return _REVISION["module"]
+
+
+def package(name: str, on: bool):
+    """The gridrt package a contender is built with: the revision's for the ``revision`` knob
+    off, else this tree's."""
+    import gridrt
+    return _REVISION["module"] if name == "revision" and not on else gridrt
+
+
+def same_scene(scene, pkg):
+    """``scene`` as a Scene of ``pkg`` (read again from its file, at its size and grid)."""
+    import gridrt
+    if pkg is gridrt:
+        return scene
+    cam = scene.camera
+    return pkg.sceneio.load_scene(scene.source, width=cam.width, height=cam.height, grid=scene.grid)
 
 
 @contextlib.contextmanager
@@ -68,6 +107,8 @@ def knob(name: str, on: bool, backend: str, frames: bool = True):
     render once inside the context."""
     from gridrt import backend as gbackend
     from gridrt import layout
+    if name == "revision":  # the package is the knob (``package``)
+        return contextlib.nullcontext(), {}
     if name == "skip":
         return contextlib.nullcontext(), {"skip_empty": on}
     if name == "compact":
@@ -103,13 +144,13 @@ def _misaligned(a: np.ndarray) -> np.ndarray:
 
 
 def frames(scene, variant, backend, protocol, name):
-    from gridrt import Renderer
     from harness.measure import time_interleaved
     rs = {}
     for on in (False, True):
         setting, kw = knob(name, on, backend)
+        pkg = package(name, on)
         with setting:
-            rs[on] = Renderer(scene, variant, backend=backend, **kw)
+            rs[on] = pkg.Renderer(same_scene(scene, pkg), variant, backend=backend, **kw)
             rs[on].render()  # traced (and frozen) with the knob set
     images = {}
 
@@ -127,13 +168,13 @@ def frames(scene, variant, backend, protocol, name):
 def hit_rates(scene, backend, repeats, name):
     import drjit as dr
 
-    import gridrt
     o, d = scene.camera.primary_rays()
     qs = {}
     for on in (False, True):
         setting, kw = knob(name, on, backend, frames=False)
+        pkg = package(name, on)
         with setting:
-            qs[on] = gridrt.HitQuery(scene, "moller", grid=scene.grid, backend=backend, **kw)
+            qs[on] = pkg.HitQuery(same_scene(scene, pkg), "moller", grid=scene.grid, backend=backend, **kw)
     O, D = qs[True].device_rays(o, d)
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):
@@ -166,9 +207,13 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", default="auto", help="'auto' (default), 'scene' (the file's), or N")
     ap.add_argument("--frames", type=int, default=7)
     ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--against", metavar="REV", default="main", help="the revision of --knob revision (default main)")
     a = ap.parse_args(argv)
+    if a.knob == "revision":
+        load_revision(a.against)
     backend = gridrt.backend.resolve(gridrt.variants.get(a.variant).backend or a.backend)
-    print(f"{KNOBS[a.knob]}, {a.variant}, on {gridrt.backend.device_name(backend)}; "
+    against = f" ({a.against})" if a.knob == "revision" else ""
+    print(f"{KNOBS[a.knob]}{against}, {a.variant}, on {gridrt.backend.device_name(backend)}; "
           f"medians of {a.frames} after {a.warmup} warm-up, taken in turn")
     print(f"{'scene':<10} {'size':>9} {'grid':>12} {'off fps':>8} {'on fps':>8} {'x':>5} {'same image':>10} "
           f"{'off Mray/s':>10} {'on Mray/s':>10} {'x':>5} {'same hits':>9}")

@@ -241,7 +241,7 @@ class Grid:
 
         For an empty cell it is the chessboard distance d to the nearest cell holding a triangle:
         the (2d-1)^3 block of cells centred on it is empty, so a ray inside the cell can jump to
-        where it leaves that block (``Traverser`` does). Cells with triangles, and the cells of a
+        where it leaves that block (``GridDDA.advance`` does). Cells with triangles, and the cells of a
         grid without any, have 1.
         """
         nx, ny, nz = (int(r) for r in self.res)

@@ -10,12 +10,14 @@ rope's node to the leaf holding the exit point), where a point rounded across a 
 a neighbour leaf; they also cost six links and a box per leaf. The stack is touched only where a
 ray meets a split it must cross both sides of.
 
-Like ``gridrt.traverse``, one fused loop: each iteration first makes a node step if the lane is not
-inside a leaf with triangles left (descend one level, enter a leaf, or pop the next subtree), then
-tests up to ``per_iteration`` of the leaf's triangles, so lanes whose leaves hold different numbers
-of triangles stay busy together. Hits are accepted over the caller's whole [tmin, tmax]; the closest
-hit stops once its best t lies before the current leaf's far end. Transmittance and all hits count a
-crossing in the one leaf that holds its point, as the grid counts it in the one cell that does.
+Like the grid's walk (``gridrt.dda``), one fused loop: each iteration first makes a node step if the
+lane is not inside a leaf with triangles left (descend one level, enter a leaf, or pop the next
+subtree), then hands up to ``per_iteration`` of the leaf's references to the query's visitor
+(``gridrt.visitors``: the grid's closest, occluded, transmittance and collect), so lanes whose
+leaves hold different numbers of triangles stay busy together. Hits are accepted over the caller's
+whole [tmin, tmax]; the closest hit stops once its best t (the visitor's horizon) lies before the
+current leaf's far end. Transmittance and all hits count a crossing in the one leaf that holds its
+point (``KdTraverser.owns``), as the grid counts it in the one cell that does.
 """
 from __future__ import annotations
 
