@@ -144,6 +144,10 @@ class Storage(Protocol):
     def ref(self, k, active=True):
         """The triangle id at position k of the reference list (UInt32)."""
 
+    def reference(self, k, active=True) -> tuple:
+        """(tri, (v0, v1, v2)): the triangle id at position k of the reference list and its
+        corners, what a traversal reads per triangle test."""
+
     def face_material(self, i, active=True):
         """The material id of triangle i (UInt32)."""
 
@@ -195,6 +199,10 @@ class GatherStorage:
     def ref(self, k, active=True):
         return dr.gather(self.t.m.UInt32, self.refs, k, active)
 
+    def reference(self, k, active=True):
+        tri = self.ref(k, active)
+        return tri, self.triangle(tri, active)
+
     def face_material(self, i, active=True):
         return dr.gather(self.t.m.UInt32, self.fmat, i, active)
 
@@ -203,6 +211,34 @@ class GatherStorage:
         V = self.t.Vec3
         return MaterialRecord(V(g[0].x, g[0].y, g[0].z), V(g[1].x, g[1].y, g[1].z),
                               V(g[2].x, g[2].y, g[2].z), g[0].w, g[1].w, g[2].w, g[3].x)
+
+
+class ReferenceStorage(GatherStorage):
+    """``GatherStorage`` with, beside it, a copy of each reference's triangle in reference order:
+    three float4 records per reference, (v0, id) | v1 | v2, the triangle id's bits in the first
+    record's w. A triangle test then reads three packet loads at k instead of the reference and,
+    through it, the vertices (a dependent fetch less), at 48 bytes per reference. The corners are
+    the stored ones, so every intersector computes what it computes over ``GatherStorage``.
+    fp32 only (a half cannot hold the id's bits)."""
+    kind = "reference"
+    DRJIT_STRUCT = dict.fromkeys(_DEVICE_FIELDS + ("rtri",), object)
+
+    def __init__(self, scene: Scene, grid: Grid, types: Types):
+        super().__init__(scene, grid, types)
+        if types.StoreFloat is not types.m.Float:
+            raise ValueError("reference storage holds fp32 records only; use storage 'gather' for fp16 and fp64")
+        refs = grid.tri_index.astype(np.uint32)
+        corners = _records(scene, grid, np.float32)["triangles"].astype(np.float32).reshape(-1, 3, 4)
+        rec = corners[refs] if len(refs) else np.zeros((1, 3, 4), np.float32)
+        rec[:len(refs), 0, 3] = refs.view(np.float32)
+        self.rtri = types.Float(_aligned(rec, np.float32))
+        self.bytes += rec.nbytes
+
+    def reference(self, k, active=True):
+        t = self.t
+        r = [dr.gather(t.Vec4, self.rtri, 3 * k + j, active) for j in range(3)]
+        tri = dr.reinterpret_array(t.m.UInt32, r[0].w)
+        return tri, tuple(t.Vec3(x.x, x.y, x.z) for x in r)
 
 
 class TexRecords:
@@ -288,6 +324,10 @@ class TextureStorage:
         r = self._fetch(self.refs, k, active, self.t.m.Float)
         return self._u32(r[0], r[1])
 
+    def reference(self, k, active=True):
+        tri = self.ref(k, active)
+        return tri, self.triangle(tri, active)
+
     def face_material(self, i, active=True):
         return self.t.m.UInt32(self._fetch(self.fmat, i, active, self.t.m.Float)[0])
 
@@ -331,5 +371,5 @@ def _tensor_of(Texture, m):
     return {m.Texture2f: m.TensorXf, m.Texture2f16: m.TensorXf16, m.Texture2f64: m.TensorXf64}[Texture]
 
 
-STORAGES: dict[str, type] = {cls.kind: cls for cls in (GatherStorage, TextureStorage)}
+STORAGES: dict[str, type] = {cls.kind: cls for cls in (GatherStorage, TextureStorage, ReferenceStorage)}
 """The storages by name (a variant's ``storage``)."""

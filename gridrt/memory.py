@@ -209,10 +209,11 @@ def grid_build_bytes(cells: int, candidates: int, num_triangles: int) -> int:
             + BYTES_PER_TRIANGLE * num_triangles)
 
 
-STORAGE_BYTES = {"gather": {"cell": 8, "ref": 4, "face": 4}, "texture": {"cell": 16, "ref": 8, "face": 4}}
+STORAGE_BYTES = {"gather": {"cell": 8, "ref": 4, "face": 4}, "texture": {"cell": 16, "ref": 8, "face": 4},
+                 "reference": {"cell": 8, "ref": 4 + 48, "face": 4}}
 """Device bytes per cell, reference and face material of each storage of ``gridrt.layout``: a
 (start or reach, end) uint32 pair per cell, a uint32 per reference and face; textures hold them as
-float32 texels of 16-bit halves."""
+float32 texels of 16-bit halves; the reference storage adds three float4 per reference."""
 
 
 def storage_bytes(num_triangles: int, cells: int, refs: int, *, storage: str = "gather", precision: str = "fp32",

@@ -41,7 +41,9 @@ def _whole(value) -> bool:
 
 
 COMPACT_BY_BACKEND = {"llvm": False, "cuda": False}
-"""Whether frames trace the ray list as a compacted wavefront (``Shader._trace_compacted``)."""
+"""Whether frames trace the ray list as a compacted wavefront (``Shader._trace_wavefront``)."""
+BIN_RAYS_BY_BACKEND = {"llvm": False, "cuda": False}
+"""Whether frames order each bounce's rays by origin cell and direction octant (``Shader(bin_rays=)``)."""
 
 
 class Renderer:
@@ -53,6 +55,8 @@ class Renderer:
     jump over blocks of empty cells (False: the paper's plain 3D-DDA, the same image; None: the
     backend's default, ``gridrt.traverse.SKIP_EMPTY_BY_BACKEND``); compact: trace the ray list as a
     wavefront of compacted shadow and secondary rays (the same image; None: ``COMPACT_BY_BACKEND``);
+    bin_rays: order each bounce's rays by origin cell and direction octant, in a wavefront (the
+    same image; None: ``BIN_RAYS_BY_BACKEND``);
     structure: a name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; the scene's grid is
     the uniform grid's); grid_build: where the uniform grid is built, one of
     ``gridrt.assembly.GRID_BUILDS`` (the same grid either way); tile_rows: rows of a strip of
@@ -69,7 +73,7 @@ class Renderer:
     def __init__(self, scene: Scene, variant="gpu-ii", backend=None, grid=None, general=False,
                  spp=None, freeze=True, skip_empty=None, compact=None, structure="uniform", *,
                  grid_build="host", tile_rows=TILE_ROWS, tests_per_iteration=None,
-                 llvm_block_size=_backend.LLVM_BLOCK_SIZE):
+                 llvm_block_size=_backend.LLVM_BLOCK_SIZE, bin_rays=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"Renderer needs a gridrt.Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -103,6 +107,12 @@ class Renderer:
         self._tile_rows = int(tile_rows)
         self.llvm_block_size = None if llvm_block_size is None else int(llvm_block_size)
         self.compact = COMPACT_BY_BACKEND[self.backend] if compact is None else bool(compact)
+        self.bin_rays = BIN_RAYS_BY_BACKEND[self.backend] if bin_rays is None else bool(bin_rays)
+        if freeze and self.compact and self.bin_rays and self.backend == "llvm":
+            # Dr.Jit 1.5 cannot replay a dr.compress that follows a scatter-reduce in an LLVM kernel
+            # of the same frozen function: every frame would record anew.
+            raise ValueError("compact=True with bin_rays=True does not freeze on LLVM (the binning's histogram "
+                             "comes before the next pass's dr.compress); pass freeze=False, or one of the two")
         t1 = time.perf_counter()
         opaque = None
         if not v.literals:
@@ -145,7 +155,8 @@ class Renderer:
         opaque = inputs.opaque
         traverser = self.assembly.traverser(inputs.storage, inputs.accel, opaque and opaque["grid"],
                                             literal=opaque is None)
-        return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general, compact=self.compact)
+        return Shader(self.scene, traverser, opaque and opaque["shade"], general=self.general, compact=self.compact,
+                      bin_rays=self.bin_rays)
 
     def _camera_values(self) -> dict:
         cam = self.scene.camera

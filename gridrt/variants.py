@@ -19,7 +19,7 @@ from dataclasses import dataclass
 class Variant:
     name: str
     paper: str
-    storage: str        # 'gather' | 'texture'
+    storage: str        # a name of gridrt.layout.STORAGES
     literals: bool      # camera, grid and lights baked into the kernel (else opaque parameters)
     intersector: str    # a name of gridrt.intersectors.NAMES
     precision: str      # 'fp16' | 'fp32' | 'fp64'

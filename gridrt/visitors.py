@@ -103,8 +103,7 @@ class Visitor:
     def crossing(self, k, where, active):
         """The ray against reference k: (tri, t, u, v, own), own where it hits and ``where``
         holds the crossing (``owns``)."""
-        tri = self.storage.ref(k, active)
-        v0, v1, v2 = self.storage.triangle(tri, active)
+        tri, (v0, v1, v2) = self.storage.reference(k, active)
         hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, self.hi_t)
         return tri, th, u, v, self.owns(where, v0, v1, v2, u, v, active & hit)
 
@@ -119,8 +118,7 @@ class Closest(Visitor):
         return Nearest(F(dr.inf), m.UInt32(INVALID), F(0), F(0))
 
     def visit(self, best: Nearest, k, where, active):
-        tri = self.storage.ref(k)
-        v0, v1, v2 = self.storage.triangle(tri)
+        tri, (v0, v1, v2) = self.storage.reference(k)
         hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, dr.minimum(self.hi_t, best.t))
         hit &= th < best.t
         return Nearest(dr.select(hit, th, best.t), dr.select(hit, tri, best.tri), dr.select(hit, u, best.u),
@@ -141,8 +139,7 @@ class Occluded(Visitor):
         return Blocked(self.types.m.Bool(False))
 
     def visit(self, state: Blocked, k, where, active):
-        tri = self.storage.ref(k)
-        v0, v1, v2 = self.storage.triangle(tri)
+        tri, (v0, v1, v2) = self.storage.reference(k)
         hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, self.hi_t)
         return Blocked(state.blocked | hit), ~hit
 

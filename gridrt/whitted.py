@@ -6,19 +6,74 @@ loop, a scene without mirrors no reflection path. ``general=True`` keeps every e
 tests use to show that specialisation changes the kernel and not the image.
 
 Two ray trees: ``trace_list`` (the paper's: one secondary ray per hit, a symbolic loop over
-bounces inside one kernel; or, with ``compact``, a wavefront that keeps SIMD packets full, see
-``Shader._trace_compacted``) and ``trace_tree`` (both rays followed, as a wavefront: each level's
-rays are compacted with ``dr.compress`` and shaded in one pass, results scattered to pixels).
+bounces inside one kernel; or, with ``compact`` or ``bin_rays``, a wavefront that keeps SIMD
+packets full or orders each bounce's rays by origin and direction, see ``Shader._trace_wavefront``)
+and ``trace_tree`` (both rays followed, as a wavefront: each level's rays are compacted with
+``dr.compress`` and shaded in one pass, results scattered to pixels).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import drjit as dr
+import numpy as np
 
 from . import offset as _offset
 from .scene import Scene
 from .traverse import Traverser
+
+
+BIN_CELLS = 512
+"""Cells of the coarse grid over the scene's box whose index, times the direction's octant, bins a
+bounce's rays (``RayBins``): at most this many, shaped like the box."""
+
+
+@dataclass
+class RayBins:
+    """Keys that group rays leaving nearby points in the same direction octant: 8 * (cell of the
+    origin in a coarse grid over the scene's box) + octant, and ``dead`` (the last key) for rays
+    that are not traced. lo, scale: per axis, the box corner and cells per unit length (Python
+    floats: kernel literals); res: the coarse grid's cells per axis."""
+    lo: tuple
+    scale: tuple
+    res: tuple
+
+    @staticmethod
+    def of(scene: Scene, cells: int = BIN_CELLS) -> "RayBins":
+        lo, hi = scene.bounds()
+        ext = np.maximum(hi - lo, 1e-30 + 1e-6 * float(np.max(hi - lo)))
+        side = (cells / float(np.prod(ext))) ** (1 / 3)
+        res = tuple(int(r) for r in np.clip(np.floor(ext * side), 1, cells))
+        return RayBins(tuple(float(x) for x in lo), tuple(float(r / e) for r, e in zip(res, ext)), res)
+
+    @property
+    def dead(self) -> int:
+        return 8 * int(np.prod(self.res))
+
+    def key(self, o, d, alive):
+        """UInt32 key per lane (``dead`` where ``alive`` is False)."""
+        U, I = dr.uint32_array_t(type(alive)), dr.int32_array_t(type(alive))
+        cell = U(0)
+        for a in (2, 1, 0):
+            c = dr.clip(I(dr.floor((o[a] - self.lo[a]) * self.scale[a])), 0, self.res[a] - 1)
+            cell = cell * self.res[a] + U(c)
+        octant = U(d.x < 0) | (U(d.y < 0) << 1) | (U(d.z < 0) << 2)
+        return dr.select(alive, 8 * cell + octant, self.dead)
+
+
+def _binned(key, bins: int):
+    """A permutation of the lanes that orders them by key (a counting sort: a histogram, its
+    exclusive prefix sum, and each lane's rank among its key's lanes; the order within a key
+    follows the thread pool's blocks)."""
+    U = type(key)
+    n = dr.width(key)
+    counts = dr.zeros(U, bins)
+    rank = dr.scatter_inc(counts, key)
+    dr.eval(rank)  # with the histogram, in one kernel: the increments' results exist only there
+    start = dr.prefix_sum(counts)
+    order = dr.zeros(U, n)
+    dr.scatter(order, dr.arange(U, n), dr.gather(U, start, key) + rank)
+    return order
 
 
 @dataclass
@@ -37,14 +92,16 @@ class Shader:
     scene: the Scene (lights, ambient, background, features); traverser: a ``Traverser``;
     opaque: None to bake lights and colours into the kernel as literals, else the arrays of
     ``Shader.opaque(scene, types)`` (kernel parameters, as RT(GPU) keeps them in global memory);
-    compact: trace the ray list as a wavefront whose shadow and secondary rays are compacted
-    (``_trace_compacted``; the same image bit for bit).
+    compact: trace the ray list as a wavefront whose shadow and secondary rays are compacted;
+    bin_rays: order each bounce's rays by origin cell and direction octant (``RayBins``), compacted
+    or not (``_trace_wavefront``; either gives the same image bit for bit).
     """
 
     def __init__(self, scene: Scene, traverser: Traverser, opaque: dict | None = None, general: bool = False,
-                 compact: bool = False):
+                 compact: bool = False, bin_rays: bool = False):
         self.traverser = traverser
         self.compact = bool(compact)
+        self.bins = RayBins.of(scene) if bin_rays else None
         self.s = traverser.storage
         self.t = traverser.types
         self.features = self.compiled_features(scene, general)
@@ -188,18 +245,37 @@ class Shader:
         count=True also returns the rays each lane cast, by kind (dict of UInt32), compiled in
         only then (by the one-kernel form, which casts the same rays).
         """
-        if self.compact and not count and active is True:
-            return self._trace_compacted(o, d)
+        if (self.compact or self.bins is not None) and not count and active is True:
+            return self._trace_wavefront(o, d)
         return self._trace_in_one_kernel(o, d, active, count)
 
-    def _trace_compacted(self, o, d):
-        """``trace_list`` as a wavefront: one pass per depth, over the rays still alive.
+    def _next_pass(self, alive, o, d):
+        """(idx, real) of the next pass: the lanes it traces, in order, and which of them are rays.
+
+        Compacting keeps the alive lanes only (``dr.compress``, image order); binning orders the
+        lanes by ``RayBins`` key, the rays that end last when not compacting. Binning makes three
+        launches more per bounce (histogram, prefix sum, scatter)."""
+        if self.compact:
+            idx, real = _compress(alive)
+        else:
+            idx, real = dr.arange(dr.uint32_array_t(type(alive)), dr.width(alive)), alive
+        if self.bins is not None:
+            g = lambda x: dr.gather(type(x), x, idx)
+            key = self.bins.key(g(o), g(d), real)
+            dr.eval(key)
+            order = _binned(key, self.bins.dead + 1)
+            idx, real = dr.gather(type(idx), idx, order), dr.gather(type(real), real, order)
+        return idx, real
+
+    def _trace_wavefront(self, o, d):
+        """``trace_list`` as a wavefront: one pass per depth.
 
         In one kernel a SIMD packet keeps its 16 lanes until its last ray ends, idle lanes and
         all, and runs the shadow loops with the unlit lanes masked off. Here each depth's rays are
-        gathered into full packets (``dr.compress``) and traced in kernels of their own, and so
-        are the shadow rays (``_shadow``). Contributions are added to each pixel in the order of
-        the one-kernel form, so the image is the same bit for bit.
+        traced in kernels of their own: compacted, gathered into full packets (``dr.compress``),
+        and so are the shadow rays (``_shadow``); binned, ordered so that a packet's rays leave
+        nearby points into one octant (``_next_pass``). Contributions are added to each pixel in
+        the order of the one-kernel form, so the image is the same bit for bit.
         """
         V, F, U = self.t.Vec3, self.t.Float, self.t.m.UInt32
         n = dr.width(o)
@@ -223,7 +299,7 @@ class Shader:
             alive = hit & (w > 0)
             o, d, weight = self.offset(h, nd), nd, weight * w
             dr.eval(alive, o, d, weight, radiance)
-            idx, real = _compress(alive)
+            idx, real = self._next_pass(alive, o, d)
             g = lambda x: dr.gather(type(x), x, idx)
             lane, o, d, weight = g(lane), g(o), g(d), g(weight)
         return radiance

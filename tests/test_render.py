@@ -238,20 +238,58 @@ def test_tile_order_covers_every_pixel_once(width, height, tile_rows):
 
 
 @pytest.mark.parametrize("variant", ["gpu-ii", "cpu-ii"])
-def test_compacted_wavefront_keeps_the_image(variant):
-    """The ray list traced as a wavefront of compacted shadow and secondary rays (every effect:
-    mirrors, glass, transmittance through glass, deeper than most rays go) gives the
-    one-kernel image bit for bit, and its frozen frame is recorded once."""
+@pytest.mark.parametrize("compact,bin_rays", [(True, False), (True, True), (False, True)])
+def test_wavefront_keeps_the_image(variant, compact, bin_rays):
+    """The ray list traced as a wavefront, its shadow and secondary rays compacted, its bounces
+    binned by origin and direction, or both (every effect: mirrors, glass, transmittance through
+    glass, deeper than most rays go), gives the one-kernel image bit for bit, and its frozen frame
+    is recorded once."""
     scene = all_effects_scene(32, 24).replace(max_depth=7)
-    one = Renderer(scene, variant, backend="llvm", compact=False)
-    wave = Renderer(scene, variant, backend="llvm", compact=True)
+    one = Renderer(scene, variant, backend="llvm", compact=False, bin_rays=False)
+    # Both at once do not freeze on LLVM (Renderer says so): traced anew each frame there.
+    frozen = not (compact and bin_rays)
+    wave = Renderer(scene, variant, backend="llvm", compact=compact, bin_rays=bin_rays, freeze=frozen)
     frames = [wave.render() for _ in range(3)]
     ref = one.render()
-    assert wave.recordings == 1 and wave.stats["kernels"] > one.stats["kernels"]  # passes of their own
+    assert wave.recordings == (1 if frozen else 0) and wave.stats["kernels"] > one.stats["kernels"]
     for img in frames:
         assert np.array_equal(img, ref)
     diffuse = diffuse_only_scene()
-    assert np.array_equal(render(diffuse, variant, compact=True), render(diffuse, variant, compact=False))
+    assert np.array_equal(render(diffuse, variant, compact=compact, bin_rays=bin_rays, freeze=frozen),
+                          render(diffuse, variant, compact=False))
+    if not frozen:
+        with pytest.raises(ValueError, match="does not freeze on LLVM"):
+            Renderer(scene, variant, backend="llvm", compact=True, bin_rays=True)
+
+
+def test_ray_bins_order_lanes_by_origin_cell_and_octant():
+    """Binning is a permutation of the lanes that sorts their keys (dead lanes last), and the key
+    puts rays from one coarse cell into one octant together, apart from any other."""
+    import drjit as dr
+
+    from gridrt.whitted import RayBins, _binned
+    scene = all_effects_scene(8, 8)
+    bins = RayBins.of(scene, cells=64)
+    assert 1 <= np.prod(bins.res) <= 64
+    rng = np.random.default_rng(3)
+    lo, hi = scene.bounds()
+    n = 1000
+    o = rng.uniform(lo, hi, (n, 3)).astype(np.float32)
+    d = rng.normal(size=(n, 3)).astype(np.float32)
+    alive = rng.random(n) < 0.8
+    m = dr.llvm
+    V = m.Array3f
+    key = bins.key(V(*(m.Float(o[:, a]) for a in range(3))), V(*(m.Float(d[:, a]) for a in range(3))), m.Bool(alive))
+    k = key.numpy()
+    assert np.all(k[~alive] == bins.dead) and np.all(k[alive] < bins.dead)
+    assert np.array_equal(k[alive] % 8, (d[alive, 0] < 0) + 2 * (d[alive, 1] < 0) + 4 * (d[alive, 2] < 0))
+    scaled = (o - np.float32(bins.lo)) * np.float32(bins.scale)   # in float32, as the kernel
+    cell = np.clip(np.floor(scaled), 0, np.asarray(bins.res) - 1).astype(int)
+    flat = cell[:, 0] + bins.res[0] * (cell[:, 1] + bins.res[1] * cell[:, 2])
+    assert np.array_equal(k[alive] // 8, flat[alive])
+    order = _binned(key, bins.dead + 1).numpy()
+    assert np.array_equal(np.sort(order), np.arange(n))
+    assert np.all(np.diff(k[order]) >= 0)
 
 
 def test_frames_set_their_block_size_and_restore_it(monkeypatch):

@@ -16,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip tests tiles count validate backends grid_device cluster query query_arrays memory} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip tests tiles wavefront records count validate backends grid_device cluster query query_arrays memory} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -62,6 +62,12 @@ step skip 80 python3 benchmarks/bench_traversal.py --backend cuda --frames 10
 step tests 80 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob tests --frames 10
 step tiles 60 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob tiles --frames 10
 step compact 80 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob compact --frames 10
+# issue 21 on the card: the ray list in one kernel, compacted, binned by origin cell and octant, both
+# (frozen on CUDA; on LLVM the last is not); one triangle record per reference and Woop's records
+step wavefront 90 python3 benchmarks/bench_wavefront.py --backend cuda --variant gpu --scale 1 --frames 10 \
+  --scene Pri_V Dist_I Alexandra Bunny --out "$work/wavefront.cuda.txt"
+step records 90 python3 benchmarks/bench_records.py --backend cuda --scale 1 --frames 10 --woop \
+  --scene Pri_V Dist_I Bunny Dragon Buddha --out "$work/records.cuda.txt"
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
