@@ -124,9 +124,8 @@ def bench_scene(name, width, height, backend, protocol, log=print, grid="scene",
 
 
 def main(argv=None) -> int:
-    import json
-
     import gridrt
+    from harness.files import write_lines_and_json
     from gridrt.cli import grid_arg
     from harness.runs import platform_name
     from harness.timing import Protocol
@@ -152,10 +151,7 @@ def main(argv=None) -> int:
     rows = [bench_scene(s, a.width, a.height, backend, Protocol(a.warmup, a.frames),
                         log=lambda s: (print(s), lines.append(s)), grid=a.grid, against=against) for s in a.scene]
     if a.out:
-        with open(a.out, "w") as f:
-            f.write("\n".join(lines) + "\n")
-        with open(os.path.splitext(a.out)[0] + ".json", "w") as f:
-            json.dump(rows, f, indent=1)
+        write_lines_and_json(a.out, lines, rows)
     return 0
 
 

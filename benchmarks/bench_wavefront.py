@@ -54,9 +54,8 @@ def bench_scene(scene, variant, backend, protocol) -> dict:
 
 
 def main(argv=None) -> int:
-    import json
-
     import gridrt
+    from harness.files import write_lines_and_json
     from harness.bench import scaled_scene
     from harness.runs import platform_name
     from harness.timing import Protocol
@@ -101,10 +100,7 @@ def main(argv=None) -> int:
     print(note)
     lines.append(note)
     if a.out:
-        with open(a.out, "w") as f:
-            f.write("\n".join(lines) + "\n")
-        with open(os.path.splitext(a.out)[0] + ".json", "w") as f:
-            json.dump(rows, f, indent=1)
+        write_lines_and_json(a.out, lines, rows)
     return 0
 
 

@@ -30,3 +30,13 @@ def replacing(path: str, mode: str = "w", **open_args):
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def write_lines_and_json(path: str, lines: list[str], rows) -> None:
+    """A benchmark's printed ``lines`` to ``path`` and its ``rows`` as JSON beside it (``path``
+    with the extension .json), each replaced whole."""
+    import json
+    with replacing(path) as f:
+        f.write("\n".join(lines) + "\n")
+    with replacing(os.path.splitext(path)[0] + ".json") as f:
+        json.dump(rows, f, indent=1)

@@ -285,3 +285,23 @@ def test_a_small_box_seen_through_its_face_diagonal():
     h = gridrt.intersect((V, F), o, d, backend="llvm")
     assert h.hit.all()
     assert np.array_equal(h.t, np.float32(10 - 0.5 * np.float64(np.float32(1e-3))) * np.ones(3, np.float32))
+
+
+@pytest.mark.parametrize("structure", ["uniform", "kdtree"])
+@pytest.mark.parametrize("intersector", INTERSECTORS)
+def test_reference_records_give_the_same_hits(structure, intersector):
+    """One triangle record per reference (storage 'reference') holds the stored corners in
+    reference order with the triangle id: every mode's hits equal the reference list's bit for
+    bit (the soup has degenerate triangles and rays through edges and vertices)."""
+    V, F = random_soup(300, seed=7, size=0.3)
+    o, d = random_rays((V, F), 2000, seed=8)
+    q = {s: gridrt.HitQuery((V, F), intersector, backend="llvm", grid="auto", storage=s, structure=structure)
+         for s in ("gather", "reference")}
+    for mode in ("first", "any", "all"):
+        _same(q["gather"].run(o, d, mode=mode, max_hits=4), q["reference"].run(o, d, mode=mode, max_hits=4))
+
+
+def test_reference_records_are_fp32_only():
+    V, F = random_soup(10, seed=1)
+    with pytest.raises(ValueError, match="fp32 records only"):
+        gridrt.HitQuery((V, F), backend="llvm", precision="fp16", storage="reference")
