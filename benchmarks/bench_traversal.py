@@ -1,7 +1,7 @@
 """A traversal knob on against off, side by side in one run.
 
     python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|revision] [--scene Bunny ...]
-                                         [--against REV] [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N]
+                                         [--against REV] [--structure uniform|kdtree] [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N]
                                          [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
@@ -143,14 +143,14 @@ def _misaligned(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def frames(scene, variant, backend, protocol, name):
+def frames(scene, variant, backend, protocol, name, structure="uniform"):
     from harness.measure import time_interleaved
     rs = {}
     for on in (False, True):
         setting, kw = knob(name, on, backend)
         pkg = package(name, on)
         with setting:
-            rs[on] = pkg.Renderer(same_scene(scene, pkg), variant, backend=backend, **kw)
+            rs[on] = pkg.Renderer(same_scene(scene, pkg), variant, backend=backend, structure=structure, **kw)
             rs[on].render()  # traced (and frozen) with the knob set
     images = {}
 
@@ -165,7 +165,7 @@ def frames(scene, variant, backend, protocol, name):
     return rs[True], {on: t[on]["wall_s"]["median"] for on in rs}, same
 
 
-def hit_rates(scene, backend, repeats, name):
+def hit_rates(scene, backend, repeats, name, structure="uniform"):
     import drjit as dr
 
     o, d = scene.camera.primary_rays()
@@ -174,7 +174,8 @@ def hit_rates(scene, backend, repeats, name):
         setting, kw = knob(name, on, backend, frames=False)
         pkg = package(name, on)
         with setting:
-            qs[on] = pkg.HitQuery(same_scene(scene, pkg), "moller", grid=scene.grid, backend=backend, **kw)
+            qs[on] = pkg.HitQuery(same_scene(scene, pkg), "moller", grid=scene.grid if structure == "uniform" else "auto",
+                                  backend=backend, structure=structure, **kw)
     O, D = qs[True].device_rays(o, d)
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):
@@ -207,6 +208,8 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", default="auto", help="'auto' (default), 'scene' (the file's), or N")
     ap.add_argument("--frames", type=int, default=7)
     ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--structure", choices=gridrt.structures.NAMES, default="uniform",
+                    help="the acceleration structure (default uniform; the grid-only knobs need it)")
     ap.add_argument("--against", metavar="REV", default="main", help="the revision of --knob revision (default main)")
     a = ap.parse_args(argv)
     if a.knob == "revision":
@@ -220,13 +223,15 @@ def main(argv=None) -> int:
     for name in a.scene:
         scene = scaled_scene(name, a.scale, a.grid)
         w, h = scene.camera.width, scene.camera.height
-        r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames), a.knob)
+        r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames), a.knob, a.structure)
         rays = "-"
         if a.knob not in FRAMES_ONLY:
-            rate, same_hits = hit_rates(scene, backend, a.frames, a.knob)
+            rate, same_hits = hit_rates(scene, backend, a.frames, a.knob, a.structure)
             rays = (f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} "
                     f"{str(same_hits):>9}")
-        print(f"{name:<10} {f'{w}x{h}':>9} {'x'.join(map(str, r.grid.stats.resolution)):>12} "
+        stats = r.grid.stats
+        shape = "x".join(map(str, stats.resolution)) if a.structure == "uniform" else f"depth {stats.depth}"
+        print(f"{name:<10} {f'{w}x{h}':>9} {shape:>12} "
               f"{1 / wall[False]:>8.1f} {1 / wall[True]:>8.1f} {wall[False] / wall[True]:>5.2f} {str(same_img):>10} "
               f"{rays}", flush=True)
     return 0

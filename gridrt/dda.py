@@ -289,6 +289,16 @@ class GridDDA:
             return self._walk_cells(entry, visitor, state, work, label)
         return self._walk_fused(entry, visitor, state, int(per_iteration), work, label)
 
+    @staticmethod
+    def _visit(visitor, state, walk: Walk, k, work):
+        """Reference k of the walk's cell to the visitor, which may stop lanes: (state, k + 1)."""
+        state, go_on = visitor.visit(state, k, walk.cell, walk.search)
+        if go_on is not None:
+            walk.search &= go_on
+        if work is not None:
+            work.tested += 1
+        return state, k + 1
+
     @dr.syntax
     def _walk_fused(self, entry: Entry, visitor, state, per_iteration: int, work, label):
         """One loop whose every iteration visits the next reference (or the next
@@ -303,12 +313,7 @@ class GridDDA:
                 work.iterations += 1
             for _ in range(per_iteration):
                 if walk.search & (k < end):
-                    state, go_on = visitor.visit(state, k, walk.cell, walk.search)
-                    if go_on is not None:
-                        walk.search &= go_on
-                    k += 1
-                    if work is not None:
-                        work.tested += 1
+                    state, k = self._visit(visitor, state, walk, k, work)
             if walk.search & (k >= end):
                 walk = self._leave(entry, walk, visitor, state, k, end)
                 k, end = self.cell_range(walk.cell, walk.search)
@@ -326,12 +331,8 @@ class GridDDA:
             start, end = self.cell_range(walk.cell, walk.search)
             k = m.UInt32(start)
             while dr.hint(walk.search & (k < end), label=label + "-cell"):
-                state, go_on = visitor.visit(state, k, walk.cell, walk.search)
-                if go_on is not None:
-                    walk.search &= go_on
-                k += 1
+                state, k = self._visit(visitor, state, walk, k, work)
                 if work is not None:
-                    work.tested += 1
                     work.iterations += 1
             walk = self._leave(entry, walk, visitor, state, start, end)
             if work is not None:
