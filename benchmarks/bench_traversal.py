@@ -1,8 +1,8 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|revision] [--scene Bunny ...]
-                                         [--against REV] [--structure uniform|kdtree] [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N]
-                                         [--frames 7]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|revision]
+                                         [--against REV] [--structure uniform|kdtree] [--scene Bunny ...]
+                                         [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
 two triangle tests per loop iteration against one (``tests_per_iteration``); ``aligned``, storage
@@ -174,8 +174,8 @@ def hit_rates(scene, backend, repeats, name, structure="uniform"):
         setting, kw = knob(name, on, backend, frames=False)
         pkg = package(name, on)
         with setting:
-            qs[on] = pkg.HitQuery(same_scene(scene, pkg), "moller", grid=scene.grid if structure == "uniform" else "auto",
-                                  backend=backend, structure=structure, **kw)
+            grid = scene.grid if structure == "uniform" else "auto"   # a kd-tree picks its own planes
+            qs[on] = pkg.HitQuery(same_scene(scene, pkg), "moller", grid=grid, backend=backend, structure=structure, **kw)
     O, D = qs[True].device_rays(o, d)
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):

@@ -101,14 +101,14 @@ class KdTraverser:
     """Hit queries over one device kd-tree, the four of ``gridrt.traverse.Traverser``.
 
     storage: a ``gridrt.layout`` storage built over the tree (its leaves as cells); nodes: its
-    ``KdNodes``; kc: KdConstants; intersector: a name of ``gridrt.intersectors.NAMES``;
+    ``KdNodes``; constants: KdConstants; intersector: a name of ``gridrt.intersectors.NAMES``;
     per_iteration: triangle tests per loop iteration (None: the backend's ``TESTS_PER_ITERATION``);
     node_steps: levels a lane may descend per iteration (None: the backend's ``NODE_STEPS``).
     """
 
-    def __init__(self, storage, nodes: KdNodes, kc: KdConstants, intersector: str, per_iteration: int | None = None,
-                 node_steps: int | None = None):
-        self.storage, self.nodes, self.constants, self.name = storage, nodes, kc, intersector
+    def __init__(self, storage, nodes: KdNodes, constants: KdConstants, intersector: str,
+                 per_iteration: int | None = None, node_steps: int | None = None):
+        self.storage, self.nodes, self.constants, self.name = storage, nodes, constants, intersector
         self.isect = isect.get(intersector)
         self.types = storage.t
         backend = dr.backend_v(self.types.Float).name.lower()
@@ -139,7 +139,8 @@ class KdTraverser:
     def _stack(self):
         """Per-lane stack of (node, t_near, t_far) of subtrees still to visit, one slot a level."""
         n = self.constants.depth
-        return dr.alloc_local(self.types.m.UInt32, n), dr.alloc_local(self.types.Float, n), dr.alloc_local(self.types.Float, n)
+        F = self.types.Float
+        return dr.alloc_local(self.types.m.UInt32, n), dr.alloc_local(F, n), dr.alloc_local(F, n)
 
     def _step(self, st: _State, o, d, inv, stack, best_t=None) -> _State:
         """The node step of an iteration, for lanes with no triangle of their leaf left.

@@ -9,8 +9,11 @@ from __future__ import annotations
 import drjit as dr
 
 from . import intersectors as isect
-from .dda import FAR_CELLS, GridConstants, GridDDA, Work  # noqa: F401 (the traversal's public names)
-from .visitors import INVALID, SAME_CROSSING, Closest, Collect, Occluded, Transmittance, hit_bounds  # noqa: F401
+from .dda import FAR_CELLS, GridConstants, GridDDA, Work
+from .visitors import INVALID, SAME_CROSSING, Closest, Collect, Occluded, Transmittance
+
+__all__ = ["FAR_CELLS", "INVALID", "SAME_CROSSING", "SKIP_EMPTY_BY_BACKEND", "TESTS_PER_ITERATION", "GridConstants",
+           "Traverser"]
 
 SKIP_EMPTY_BY_BACKEND = {"llvm": True, "cuda": False}
 """Whether ``Traverser`` skips empty space by default. Measured side by side on paper scenes
