@@ -80,7 +80,6 @@ class GridConstants:
         return GridConstants(V(*v["lo"]), V(*v["cell"]), V(*v["inv_cell"]), tuple(v["res"]))
 
 
-@dataclass
 class Entry:
     """A ray's entry into the grid (``GridDDA.enter``): where the walk starts, and the per-ray
     constants of every step.
@@ -89,14 +88,16 @@ class Entry:
     not visited); cell: Array3i, the first cell; tnext: Vec3, distances from ``tbase`` to each
     axis's next wall; tdelta: Vec3, distance between walls (inf on a still axis); step: Array3i,
     -1, 0 or 1 per axis; tbase: Float, the entry distance.
+
+    A DRJIT_STRUCT rather than a dataclass: the walk's symbolic loops traverse it on every trace,
+    and Dr.Jit walks a dataclass's fields in Python (a third more tracing time for closest hits).
     """
-    search: object
-    t_end: object
-    cell: object
-    tnext: object
-    tdelta: object
-    step: object
-    tbase: object
+    DRJIT_STRUCT = {"search": object, "t_end": object, "cell": object, "tnext": object, "tdelta": object,
+                    "step": object, "tbase": object}
+
+    def __init__(self, search=None, t_end=None, cell=None, tnext=None, tdelta=None, step=None, tbase=None):
+        self.search, self.t_end, self.cell, self.tnext = search, t_end, cell, tnext
+        self.tdelta, self.step, self.tbase = tdelta, step, tbase
 
 
 class Walk:
@@ -308,13 +309,15 @@ class GridDDA:
         done), and leaving a cell costs no iteration of its own."""
         walk = Walk(entry.search, entry.cell, entry.tnext)
         k, end = self.cell_range(walk.cell, walk.search)
-        while dr.hint(walk.search, label=label):
+        # The loop state is the walk, the cell's range, the query's state and the work; the
+        # per-ray constants (entry) and the Python objects stay out of it (fewer values to trace).
+        while dr.hint(walk.search, label=label, exclude=[self, entry, visitor, per_iteration]):
             if work is not None:
                 work.iterations += 1
             for _ in range(per_iteration):
-                if walk.search & (k < end):
+                if dr.hint(walk.search & (k < end), exclude=[self, visitor]):
                     state, k = self._visit(visitor, state, walk, k, work)
-            if walk.search & (k >= end):
+            if dr.hint(walk.search & (k >= end), exclude=[self, entry, visitor]):
                 walk = self._leave(entry, walk, visitor, state, k, end)
                 k, end = self.cell_range(walk.cell, walk.search)
                 if work is not None:
@@ -327,10 +330,10 @@ class GridDDA:
         counts the iterations of both)."""
         m = self.types.m
         walk = Walk(entry.search, entry.cell, entry.tnext)
-        while dr.hint(walk.search, label=label):
+        while dr.hint(walk.search, label=label, exclude=[self, entry, visitor]):
             start, end = self.cell_range(walk.cell, walk.search)
             k = m.UInt32(start)
-            while dr.hint(walk.search & (k < end), label=label + "-cell"):
+            while dr.hint(walk.search & (k < end), label=label + "-cell", exclude=[self, visitor]):
                 state, k = self._visit(visitor, state, walk, k, work)
                 if work is not None:
                     work.iterations += 1

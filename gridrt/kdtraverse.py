@@ -84,17 +84,16 @@ class KdNodes:
         return 4 * dr.width(self.nodes)
 
 
-@dataclass
 class _State:
-    """Per-lane traversal state (see ``KdTraverser._start``)."""
-    search: object
-    node: object
-    tn: object
-    tf: object
-    k: object
-    end: object
-    at_leaf: object
-    sp: object
+    """Per-lane traversal state (see ``KdTraverser._start``): which lanes walk on, the node and
+    its [tn, tf], the leaf's reference range [k, end), whether the lane is in a leaf, the stack
+    pointer. A DRJIT_STRUCT: Dr.Jit traverses it in C++ (a dataclass's fields in Python)."""
+    DRJIT_STRUCT = {"search": object, "node": object, "tn": object, "tf": object, "k": object, "end": object,
+                    "at_leaf": object, "sp": object}
+
+    def __init__(self, search=None, node=None, tn=None, tf=None, k=None, end=None, at_leaf=None, sp=None):
+        self.search, self.node, self.tn, self.tf = search, node, tn, tf
+        self.k, self.end, self.at_leaf, self.sp = k, end, at_leaf, sp
 
 
 class KdTraverser:
@@ -247,13 +246,13 @@ class KdTraverser:
         stack = self._stack()
         state = visitor.start()
         per_iteration = self.per_iteration if visitor.fused else 1
-        while dr.hint(st.search, label=label):
+        while dr.hint(st.search, label=label, exclude=[self, visitor, per_iteration]):
             if work is not None:
                 work.iterations += 1
                 work.stepped += m.UInt32(st.search & (st.k >= st.end))
             st = self._step(st, o, d, inv, stack, visitor.horizon(state))
             for _ in range(per_iteration):
-                if st.search & (st.k < st.end):
+                if dr.hint(st.search & (st.k < st.end), exclude=[self, visitor]):
                     state, go_on = visitor.visit(state, st.k, st.node, st.search)
                     if go_on is not None:
                         st.search &= go_on

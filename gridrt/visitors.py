@@ -75,11 +75,12 @@ class Shadow:
 
 
 class Tally:
-    """All-hits loop state: crossings found so far (the first ``capacity`` of them are kept)."""
-    DRJIT_STRUCT = {"total": object}
+    """All-hits loop state: crossings found so far, and how many of them the slots hold (carried,
+    not derived as min(total, capacity): the grid's collect kernel ran 4% slower that way)."""
+    DRJIT_STRUCT = {"total": object, "kept": object}
 
-    def __init__(self, total=None):
-        self.total = total
+    def __init__(self, total=None, kept=None):
+        self.total, self.kept = total, kept
 
 
 class Visitor:
@@ -199,7 +200,7 @@ class Collect(Visitor):
         self.bufs = (out_t, out_tri, out_u, out_v)
 
     def start(self) -> Tally:
-        return Tally(self.types.m.UInt32(0))
+        return Tally(self.types.m.UInt32(0), self.types.m.UInt32(0))
 
     @dr.syntax
     def visit(self, state: Tally, k, where, active):
@@ -209,12 +210,12 @@ class Collect(Visitor):
         capacity, base = self.capacity, self.base
         out_t, out_tri, out_u, out_v = self.bufs
         if own:
-            kept = dr.minimum(state.total, capacity)   # every crossing is kept until the slots are full
             state.total += 1
-            full = kept == capacity
+            full = state.kept == capacity
             take = ~full | (th < dr.gather(self.types.Float, out_t, base + (capacity - 1), full))
             if take:
-                j = dr.select(full, capacity - 1, kept)
+                j = dr.select(full, capacity - 1, state.kept)
+                state.kept = dr.minimum(state.kept + 1, capacity)
                 j = self._make_room(j, th)
                 dr.scatter(out_t, th, base + j)
                 dr.scatter(out_tri, tri, base + j)
