@@ -64,10 +64,10 @@ step tiles 60 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu
 step compact 80 python3 benchmarks/bench_traversal.py --backend cuda --variant gpu --knob compact --frames 10
 # issue 21 on the card: the ray list in one kernel, compacted, binned by origin cell and octant, both
 # (frozen on CUDA; on LLVM the last is not); one triangle record per reference and Woop's records
-step wavefront 90 python3 benchmarks/bench_wavefront.py --backend cuda --variant gpu --scale 1 --frames 10 \
-  --scene Pri_V Dist_I Alexandra Bunny --out "$work/wavefront.cuda.txt"
-step records 90 python3 benchmarks/bench_records.py --backend cuda --scale 1 --frames 10 --woop \
-  --scene Pri_V Dist_I Bunny Dragon Buddha --out "$work/records.cuda.txt"
+step wavefront 75 python3 benchmarks/bench_wavefront.py --backend cuda --variant gpu --scale 1 --frames 10 \
+  --scene Pri_V Dist_I Bunny --out "$work/wavefront.cuda.txt"
+step records 75 python3 benchmarks/bench_records.py --backend cuda --scale 1 --frames 10 --woop \
+  --scene Pri_V Bunny Dragon --out "$work/records.cuda.txt"
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
