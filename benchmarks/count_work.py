@@ -2,7 +2,7 @@
 stepped per ray, and how busy SIMD lanes stay (mean over max iterations in packets of --lanes rays).
 
     python benchmarks/count_work.py [--scene Bunny] [--grid 40 80 auto] [--intersector moller]
-                                    [--structure uniform kdtree]
+                                    [--structure uniform two-level kdtree]
 
 Each uniform grid is counted with the plain 3D-DDA and with empty-space skipping (``skip_empty``);
 another structure once, built with its 'auto' spec (its steps are node steps: a descent, a leaf
@@ -51,8 +51,9 @@ def main(argv=None) -> int:
         n = len(iters) // a.lanes * a.lanes
         packets = iters[:n].reshape(-1, a.lanes)
         use = packets.sum() / max(1, (packets.max(axis=1) * a.lanes).sum())
-        label = "x".join(map(str, q.grid.stats.resolution)) if structure == "uniform" else \
-            f"{structure} d{q.grid.stats.depth}"
+        st = q.grid.stats
+        label = "x".join(map(str, st.resolution)) if structure == "uniform" else \
+            f"{structure} d{st.depth}" if hasattr(st, "depth") else f"{structure} {'x'.join(map(str, st.resolution))}"
         on = "—" if skip is None else "on" if skip else "off"
         print(f"{label:<14} {on:<5} {inside.mean():>12.2f} {tested[inside].mean():>9.1f} "
               f"{stepped[inside].mean():>10.1f} {iters[inside].mean():>10.1f} {use:>9.2f}")

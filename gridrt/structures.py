@@ -3,12 +3,13 @@
 | name | build | traversal |
 | --- | --- | --- |
 | uniform | ``gridrt.grid`` (the paper's uniform grid, numpy; ``gridrt.grid_device`` on the device) | 3D-DDA, ``gridrt.traverse`` |
+| two-level | ``gridrt.twolevel`` (a top grid whose cells hold grids at a per-cell density, numpy) | the top DDA refined into leaf DDAs, ``gridrt.twotraverse`` |
 | kdtree | ``gridrt.kdtree`` (binned SAH, level by level, numpy) | stack in local memory, ``gridrt.kdtraverse`` |
 
 A structure is one ``Structure`` entry: how to build it from a mesh, what its kernel constants
 and its own device arrays are, and how to make its ``Traversal`` over a device storage
 (``gridrt.layout``), which holds its triangle lists in the grid's CSR form (cells for the grid,
-leaves for the kd-tree). The Whitted shader, ``Renderer``, ``HitQuery`` and ``gridrt.intersect``
+leaf cells for the two-level grid, leaves for the kd-tree). The Whitted shader, ``Renderer``, ``HitQuery`` and ``gridrt.intersect``
 use nothing else, so the images and hits of every structure are the uniform grid's (up to ties
 between equal-t hits).
 """
@@ -23,6 +24,8 @@ from .grid import build_grid
 from .kdtraverse import KdConstants, KdNodes, KdTraverser
 from .kdtree import build_kdtree
 from .traverse import GridConstants, Traverser
+from .twolevel import build_twolevel
+from .twotraverse import TopCells, TwoLevelTraverser
 
 class Traversal(Protocol):
     """The four queries of a structure over device arrays. o, d: Vec3 of the compute precision;
@@ -75,6 +78,15 @@ STRUCTURES = {s.name: s for s in (
         traverser=lambda storage, device, grid, types, opaque, isect, skip_empty, per_iteration: Traverser(
             storage, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration),
         build_device=_build_grid_device),
+    Structure(
+        "two-level",
+        build=lambda v, f, spec, max_bytes: build_twolevel(v, f, spec, max_bytes=max_bytes),
+        # a scene's grid spec is the uniform grid's; the two levels choose their own densities
+        scene_spec=lambda grid: "auto",
+        opaque=GridConstants.opaque,   # the top grid's box and resolution
+        device=TopCells.of,
+        traverser=lambda storage, top, grid, types, opaque, isect, skip_empty, per_iteration: TwoLevelTraverser(
+            storage, top, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration)),
     Structure(
         "kdtree",
         build=lambda v, f, spec, max_bytes: build_kdtree(v, f, spec, max_bytes=max_bytes),

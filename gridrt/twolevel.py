@@ -5,7 +5,7 @@ non-empty cell holds its own uniform grid, at a resolution chosen from the cell'
 (``leaf`` cells per triangle, the density rule of ``gridrt.grid.resolve_resolution`` applied to
 the cell): dense parts of a scene get fine cells, sparse ones few, empty space none.
 
-Conventions (shared with its traversal):
+Conventions (shared with its traversal, ``gridrt.twotraverse``):
 
 * The top grid is a ``Grid``'s box and resolution (``lo``, ``hi``, ``res``, ``cell_size``), with
   its cell conventions. ``top`` (T, 2) uint32 holds one record per top cell: for a cell with

@@ -1,7 +1,7 @@
 """`python -m harness ablate`: sweeps of one knob at a time, and the speed-accuracy trade they span.
 
     python -m harness ablate [--scene Pri_V Dragon Bunny] [--grid 23 46 92 auto] [--variant gpu fp16 ...]
-                             [--max-depth 0 1 5] [--spp 1 2 4] [--structure uniform kdtree]
+                             [--max-depth 0 1 5] [--spp 1 2 4] [--structure uniform two-level kdtree]
                              [--mode axes|grid] [--scale 4]
                              [--backend llvm|cuda] [--force] [--results DIR]
 

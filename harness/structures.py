@@ -1,6 +1,6 @@
 """``python -m harness structures``: the acceleration structures side by side, with Mitsuba's BVH.
 
-    python -m harness structures [--scene NAME ...] [--structure uniform kdtree] [--backend llvm|cuda]
+    python -m harness structures [--scene NAME ...] [--structure uniform two-level kdtree] [--backend llvm|cuda]
                                  [--variant cpu-ii] [--scale 0.5] [--frames 5] [--warmup 2] [--results DIR]
 
 Per scene (default: the paper's twelve and the stress scenes), per structure of

@@ -17,6 +17,7 @@ import gridrt
 from gridrt import structures
 from gridrt.kdtree import LEAF, KdTreeError, build_kdtree
 from gridrt.sceneio import load_scene
+from gridrt.twolevel import TwoLevelError
 from harness.rays import random_rays, random_soup
 
 from . import analytic
@@ -99,6 +100,29 @@ def test_kdtree_counting_work_leaves_hits_unchanged():
     assert np.all(iters <= tested + steps + 1)
 
 
+def test_twolevel_refines_the_cell_of_a_small_dense_object():
+    """A sphere in a large box: the top cell holding it gets its own fine grid, and a ray into it
+    tests a handful of its triangles."""
+    v, f = analytic.icosphere(3)
+    floor = np.array([[-50, -1.0, -50], [50, -1.0, -50], [50, -1.0, 50], [-50, -1.0, 50]], np.float32)
+    V = np.concatenate([v, floor]).astype(np.float32)
+    F = np.concatenate([f, len(v) + np.array([[0, 1, 2], [0, 2, 3]])]).astype(np.int32)
+    q = gridrt.HitQuery((V, F), "moller", backend="llvm", structure="two-level")
+    assert q.grid.stats.max_leaf_resolution > 1
+    rng = np.random.default_rng(1)
+    o = np.tile(np.float32([0, 0, 5]), (2000, 1))
+    d = (rng.uniform(-0.1, 0.1, (2000, 3)) - [0, 0, 1]).astype(np.float32)
+    O, D = q.device_rays(o, d)
+    hit, work = q.traverser.closest(O, D, count=True)
+    assert hit.valid.numpy().all()
+    assert work.tested.numpy().mean() < 0.05 * len(F)
+    for a, b in zip(q.traverser.closest(O, D), hit):
+        assert np.array_equal(a.numpy(), b.numpy())
+    n = q.traverser.per_iteration
+    tested, steps, iters = work.tested.numpy(), work.stepped.numpy(), work.iterations.numpy()
+    assert np.all(iters >= (tested + n - 1) // n) and np.all(iters <= tested + steps + 1)
+
+
 @pytest.mark.parametrize("structure", OTHERS)
 def test_every_query_agrees_with_the_uniform_grid(structure):
     V, F = random_soup(600, seed=7, size=0.15)
@@ -120,7 +144,7 @@ def test_every_query_agrees_with_the_uniform_grid(structure):
 
 def test_unknown_structures_and_specs_are_clear_errors():
     V, F = analytic.icosphere(1)
-    with pytest.raises(ValueError, match="unknown structure 'bvh'; choose one of uniform, kdtree"):
+    with pytest.raises(ValueError, match="unknown structure 'bvh'; choose one of uniform, two-level, kdtree"):
         gridrt.HitQuery((V, F), structure="bvh", backend="llvm")
     with pytest.raises(KdTreeError, match="unknown kd-tree spec 80"):
         gridrt.HitQuery((V, F), grid=80, structure="kdtree", backend="llvm")
@@ -132,6 +156,8 @@ def test_unknown_structures_and_specs_are_clear_errors():
         build_kdtree(V, F, {"intersect_cost": -1.0})
     with pytest.raises(ValueError, match="unknown structure"):
         gridrt.Renderer(analytic.inside_sphere(), "cpu-ii", backend="llvm", structure=3)
+    with pytest.raises(TwoLevelError, match="unknown two-level spec 80"):
+        gridrt.HitQuery((V, F), grid=80, structure="two-level", backend="llvm")
 
 
 def test_kdtree_build_keeps_to_its_memory_budget():
@@ -170,14 +196,15 @@ def test_images_are_the_uniform_grids(path, structure):
     assert off.mean() <= 0.002, f"{off.sum()} of {off.size} pixels differ"
 
 
+@pytest.mark.parametrize("structure", OTHERS)
 @pytest.mark.parametrize("variant", ["gpu", "gpu-ii", "watertight", "fp64"])
-def test_kdtree_images_in_other_variants(variant):
+def test_images_in_other_variants(variant, structure):
     """Opaque constants (gpu), texture storage (gpu-ii), the watertight test and double precision."""
     scene = analytic.mirror_and_wall()
     img, _, _ = _render(scene, "uniform", variant)
-    img2, _, stats = _render(scene, "kdtree", variant)
+    img2, _, stats = _render(scene, structure, variant)
     assert np.array_equal(img, img2)
-    assert stats["device_bytes"] > 0 and stats["grid"]["nodes"] >= 1
+    assert stats["structure"] == structure and stats["device_bytes"] > 0
 
 
 def test_structures_table_has_a_row_per_structure_and_ratios_to_mitsuba(tmp_path):

@@ -24,12 +24,12 @@ FP64 = [(i, "fp64") for i in st.INTERSECTORS]
 ROBUST = [("moller", "fp32"), ("watertight", "fp32")] + FP64   # fp32 engines that should agree exactly
 
 
-@pytest.fixture(scope="module")
-def tr():
-    # The uniform grid only: with the kd-tree as a second parameter the full suite's process
-    # crashes in the first kd-tree query here (never when this file runs alone or after a few
-    # others); ``python -m harness stability --structure kdtree`` covers the kd-tree.
-    return st.Tracer("llvm", repeats=0)
+@pytest.fixture(scope="module", params=["uniform", "two-level"])
+def tr(request):
+    # Not the kd-tree: with it as a parameter the full suite's process crashed in the first
+    # kd-tree query here (never when this file runs alone or after a few others);
+    # ``python -m harness stability --structure kdtree`` covers the kd-tree.
+    return st.Tracer("llvm", repeats=0, structure=request.param)
 
 
 def _rows(engines):

@@ -1,0 +1,292 @@
+"""Traversal of the two-level grid (``gridrt.twolevel``): the top grid's DDA refined into leaf DDAs.
+
+One walk over the top grid (``gridrt.dda.GridDDA``'s entry and stepping, empty top cells skipped
+by their reach), refined inside each non-empty top cell into a walk over its leaf grid, whose every
+reference is handed to the query's visitor (``gridrt.visitors``), as ``GridDDA.walk`` does.
+
+The leaf walls are not set up anew from the ray: a top cell's leaf walls on an axis split the
+interval between its two walls into ``r`` equal parts, so the leaf DDA's next wall on each axis is
+the top DDA's next wall less (walls left - 1) leaf steps (``tdelta / r``). A leaf grid's last wall
+on an axis is then the top grid's own: the ray leaves a top cell's grid where, and by the axis
+that, the top DDA leaves the cell, and no cell of either level is skipped or visited twice at a top
+cell's border. A ray parallel to an axis keeps its place in the cell on that axis, from its origin.
+Empty leaf cells are skipped by their reach (``TwoLevelGrid.empty_reach``) as the uniform grid's.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import drjit as dr
+
+from .dda import Entry, GridConstants, GridDDA
+from .traverse import Traverser
+from .twolevel import TwoLevelGrid
+
+LEAF_BITS = 8
+"""Bits per axis of a top cell record's leaf resolution (``gridrt.twolevel``)."""
+
+
+class TopCells:
+    """The top grid's records on the device: ``top`` (2T,) UInt32, the words of
+    ``TwoLevelGrid.top``. A PyTree, so a frozen frame takes it as an input; the leaf cells are the
+    storage's cells."""
+    DRJIT_STRUCT = {"top": object}
+
+    def __init__(self, top=None):
+        self.top = top
+
+    @staticmethod
+    def of(grid: TwoLevelGrid, types) -> "TopCells":
+        from .layout import _aligned
+        return TopCells(types.m.UInt32(_aligned(grid.top, "uint32")))
+
+    @property
+    def bytes(self) -> int:
+        return 4 * dr.width(self.top)
+
+
+@dataclass
+class TwoLevelEntry:
+    """A ray's entry (``TwoLevelDDA.enter``): the top grid's ``Entry``; per axis, the ray origin's
+    place in its top cell (0-1), which fixes its leaf cell on the axes it runs parallel to, and the
+    reciprocal of the top DDA's step (0 on a still axis)."""
+    top: Entry
+    gfrac: object
+    inv_tdelta: object
+
+
+class Where:
+    """The current leaf cell as the visitors' ownership test sees it: top cell (Array3i), its leaf
+    grid's resolution and the leaf cell in it (Array3i each)."""
+    DRJIT_STRUCT = {"cell": object, "lres": object, "lcell": object}
+
+    def __init__(self, cell=None, lres=None, lcell=None):
+        self.cell, self.lres, self.lcell = cell, lres, lcell
+
+
+class TwoLevelWalk:
+    """The walk's loop state: lanes walking on, the top DDA's cell and next walls (relative to the
+    entry t), the top cell's leaf resolution (0: an empty top cell), its first leaf cell (an empty
+    one's reach), the leaf cell, and the leaf step per axis with its reciprocal."""
+    DRJIT_STRUCT = {"search": object, "cell": object, "tnext": object, "lres": object, "loff": object,
+                    "lcell": object, "ldelta": object, "linv": object}
+
+    def __init__(self, search=None, cell=None, tnext=None, lres=None, loff=None, lcell=None, ldelta=None,
+                 linv=None):
+        self.search, self.cell, self.tnext, self.lres = search, cell, tnext, lres
+        self.loff, self.lcell, self.ldelta, self.linv = loff, lcell, ldelta, linv
+
+    def where(self) -> Where:
+        return Where(self.cell, self.lres, self.lcell)
+
+
+class TwoLevelDDA:
+    """The walk over a two-level grid's leaf cells, with ``GridDDA``'s contract (``enter``, ``walk``,
+    ``owns``). constants: the top grid's GridConstants; storage: a ``gridrt.layout`` storage over
+    the leaf cells; top: ``TopCells``; skip_empty: skip empty top cells and empty leaf cells by their
+    reach."""
+
+    def __init__(self, constants: GridConstants, storage, top: TopCells, skip_empty: bool):
+        self.grid = GridDDA(constants, storage, skip_empty)
+        self.constants, self.storage, self.top, self.skip_empty = constants, storage, top, bool(skip_empty)
+        self.types = storage.t
+
+    # -- entry and stepping --------------------------------------------------------------------
+    def enter(self, o, d, tmin, tmax, active) -> TwoLevelEntry:
+        entry = self.grid.enter(o, d, tmin, tmax, active)
+        F = self.types.Float
+        F64 = dr.float64_array_t(F)
+        c = self.constants
+        g = [(F64(o[a]) - F64(c.lo[a])) * F64(c.inv_cell[a]) for a in range(3)]
+        gfrac = self.types.Vec3(*[F(g[a] - F64(entry.cell[a])) for a in range(3)])
+        return TwoLevelEntry(entry, gfrac, dr.select(entry.step != 0, dr.rcp(entry.tdelta), 0))
+
+    def _start(self, entry: TwoLevelEntry):
+        """The walk and the (k, end) of its first leaf cell: the top cell of entry, entered at 0."""
+        m, V = self.types.m, self.types.Vec3
+        top = entry.top
+        z = m.Array3i(0)
+        w = TwoLevelWalk(top.search, top.cell, top.tnext, z, m.UInt32(0), z, V(dr.inf), V(0))
+        w, full = self._enter(w, entry, self.types.Float(0), top.search)
+        return w, *self._fetch(w, full)
+
+    def _enter(self, w: TwoLevelWalk, entry: TwoLevelEntry, t_in, entering):
+        """(w, full): the walk having entered top cell ``w.cell`` at t_in (relative to the entry t)
+        for the lanes ``entering``, and the mask of those whose top cell holds a leaf grid."""
+        m = self.types.m
+        rec = dr.gather(m.Array2u, self.top.top, self.grid.cell_index(w.cell), entering)
+        mask = (1 << LEAF_BITS) - 1
+        r = m.Array3i(m.Int32(rec.y & mask), m.Int32((rec.y >> LEAF_BITS) & mask), m.Int32(rec.y >> 2 * LEAF_BITS))
+        rf = self.types.Vec3(r)
+        step, tdelta = entry.top.step, entry.top.tdelta
+        moving = step != 0
+        ldelta = dr.select(moving, tdelta / rf, dr.inf)
+        linv = rf * entry.inv_tdelta
+        # leaf walls left on each axis, the top cell's far wall included
+        left = dr.clip(m.Array3i(dr.ceil((w.tnext - t_in) * linv)), 1, r)
+        along = dr.select(step > 0, r - left, left - 1)
+        across = dr.clip(m.Array3i(dr.floor(entry.gfrac * rf)), 0, r - 1)
+        full = entering & (rec.y != 0)
+        return TwoLevelWalk(w.search, w.cell, w.tnext, dr.select(entering, r, w.lres),
+                            dr.select(entering, rec.x, w.loff), dr.select(full, dr.select(moving, along, across), w.lcell),
+                            dr.select(full, ldelta, w.ldelta), dr.select(full, linv, w.linv)
+                            ), full
+
+    def _leaf_index(self, w: TwoLevelWalk):
+        c, r = w.lcell, w.lres
+        return w.loff + self.types.m.UInt32(c.x + r.x * (c.y + r.y * c.z))
+
+    def _fetch(self, w: TwoLevelWalk, active):
+        """(k, end) of the current leaf cell for the lanes ``active``, (0, 0) elsewhere."""
+        k, end = self.storage.cell(self._leaf_index(w), active)
+        return dr.select(active, k, 0), dr.select(active, end, 0)
+
+    @dr.syntax
+    def _move(self, entry: TwoLevelEntry, w: TwoLevelWalk, k, end):
+        """One step of the walking lanes (done with the leaf cell whose record was (k, end), or in
+        an empty top cell): (t_exit, inside, w, k, end); t_exit absolute, inside False once the top
+        cell is outside the grid.
+
+        In a leaf grid the ray leaves its leaf cell, or with skipping on the empty block of an empty
+        leaf cell's reach (as ``GridDDA.advance``, the walls of each axis counted back from the top
+        cell's far wall). Where that takes it out of the leaf grid, or the top cell is empty, the
+        top DDA steps instead (over an empty top cell's block with skipping on) and the ray enters
+        the new top cell's grid: behind a branch, which a SIMD packet or a warp skips unless one of
+        its lanes leaves its top cell.
+        """
+        m, V, F = self.types.m, self.types.Vec3, self.types.Float
+        step = entry.top.step
+        active = w.search
+        in_leaf = w.lres.x != 0
+        moving = step != 0
+        left = dr.select(step > 0, w.lres - w.lcell, w.lcell + 1)
+        ltn = dr.select(moving, dr.fma(-V(left - 1), w.ldelta, w.tnext), dr.inf)
+        if dr.hint(self.skip_empty, mode="scalar"):
+            reach = dr.select(in_leaf & (end == 0), m.Int32(k), 1)
+            extra = F(reach - 1)
+            far = dr.select(moving, dr.fma(w.ldelta, extra, ltn), dr.inf)
+        else:
+            far = ltn
+        mx = (far.x <= far.y) & (far.x <= far.z)
+        my = ~mx & (far.y <= far.z)
+        axis = m.Array3b(mx, my, ~mx & ~my)
+        t_exit = dr.minimum(dr.minimum(far.x, far.y), far.z)
+        if dr.hint(self.skip_empty, mode="scalar"):
+            # walls of the other axes crossed before t_exit
+            before = dr.clip(dr.ceil((t_exit - ltn) * w.linv), 0, extra)
+            n = dr.select(axis, reach, dr.select(moving, m.Array3i(before), 0))
+        else:
+            n = dr.select(axis, 1, 0)
+        lcell = w.lcell + n * step
+        leaf_step = active & in_leaf & ~dr.any((lcell < 0) | (lcell >= w.lres))
+        top_step = active & ~leaf_step
+        w = TwoLevelWalk(w.search, w.cell, w.tnext, w.lres, w.loff, dr.select(leaf_step, lcell, w.lcell), w.ldelta,
+                         w.linv)
+        inside = m.Bool(True)
+        full = m.Bool(False)
+        if top_step:
+            top_reach = dr.select(in_leaf, 1, m.Int32(w.loff)) if self.skip_empty else None
+            # the top DDA's distances relative to the entry t, as the leaf walls are
+            t_exit, cell, tnext, inside = self.grid.advance(dataclasses.replace(entry.top, tbase=F(0)), w.cell, w.tnext,
+                                                            top_reach)
+            w = TwoLevelWalk(w.search, cell, tnext, w.lres, w.loff, w.lcell, w.ldelta, w.linv)
+            w, full = self._enter(w, entry, t_exit, top_step & inside)
+        k, end = self._fetch(w, leaf_step | full)
+        return entry.top.tbase + t_exit, inside, w, k, end
+
+    def _leave(self, entry: TwoLevelEntry, w: TwoLevelWalk, visitor, state, k, end):
+        """(w, k, end): ``w`` stepped on, the lanes that left the grid, passed t_end or the visitor's
+        horizon stopped, and the new leaf cell's record."""
+        t_exit, inside, w, k, end = self._move(entry, w, k, end)
+        horizon = visitor.horizon(state)
+        w.search &= (t_exit <= entry.top.t_end) & inside
+        if horizon is not None:
+            w.search &= horizon > t_exit
+        return w, k, end
+
+    # -- ownership ------------------------------------------------------------------------------
+    @dr.syntax
+    def owns(self, where: Where, v0, v1, v2, u, v, active):
+        """Where (within ``active``) the leaf cell ``where`` holds the crossing at barycentrics (u,
+        v): the point, rebuilt from the triangle in double precision, located in the top grid and
+        then in its top cell's leaf grid with the build's arithmetic (``GridDDA.owns``)."""
+        own = active
+        if own:
+            m, c = self.types.m, self.constants
+            F64 = dr.float64_array_t(self.types.Float)
+            uu, vv = F64(u), F64(v)
+            wt = 1.0 - uu - vv
+            for a in range(3):
+                p = F64(v0[a]) * wt + F64(v1[a]) * uu + F64(v2[a]) * vv
+                g = (p - F64(c.lo[a])) * F64(c.inv_cell[a])
+                top = dr.clip(m.Int32(dr.floor(g)), 0, c.res[a] - 1)
+                r = where.lres[a]
+                leaf = dr.clip(m.Int32(dr.floor((g - F64(top)) * F64(r))), 0, r - 1)
+                own &= (top == where.cell[a]) & (leaf == where.lcell[a])
+        return own
+
+    # -- the walk -------------------------------------------------------------------------------
+    def walk(self, entry: TwoLevelEntry, visitor, state, per_iteration: int | None = None, work=None,
+             label: str = "two-level"):
+        """Visit every reference of every leaf cell the ray crosses (``GridDDA.walk``'s contract,
+        ``where`` a ``Where``): returns (state, work)."""
+        if per_iteration is None:
+            return self._walk_cells(entry, visitor, state, work, label)
+        return self._walk_fused(entry, visitor, state, int(per_iteration), work, label)
+
+    @dr.syntax
+    def _walk_fused(self, entry: TwoLevelEntry, visitor, state, per_iteration: int, work, label):
+        """``GridDDA._walk_fused`` over the leaf cells: each iteration visits up to
+        ``per_iteration`` references of the current leaf cell, then steps once none is left."""
+        w, k, end = self._start(entry)
+        while dr.hint(w.search, label=label):
+            if work is not None:
+                work.iterations += 1
+            for _ in range(per_iteration):
+                if w.search & (k < end):
+                    state, go_on = visitor.visit(state, k, w.where(), w.search)
+                    if go_on is not None:
+                        w.search &= go_on
+                    k += 1
+                    if work is not None:
+                        work.tested += 1
+            if w.search & (k >= end):
+                w, k, end = self._leave(entry, w, visitor, state, k, end)
+                if work is not None:
+                    work.stepped += 1
+        return state, work
+
+    @dr.syntax
+    def _walk_cells(self, entry: TwoLevelEntry, visitor, state, work, label):
+        """An outer loop over the leaf cells and an inner one over each one's references."""
+        w, k, end = self._start(entry)
+        while dr.hint(w.search, label=label):
+            start = k
+            while dr.hint(w.search & (k < end), label=label + "-cell"):
+                state, go_on = visitor.visit(state, k, w.where(), w.search)
+                if go_on is not None:
+                    w.search &= go_on
+                k += 1
+                if work is not None:
+                    work.tested += 1
+                    work.iterations += 1
+            w, k, end = self._leave(entry, w, visitor, state, start, end)
+            if work is not None:
+                work.stepped += 1
+                work.iterations += 1
+        return state, work
+
+
+class TwoLevelTraverser(Traverser):
+    """Hit queries over one device two-level grid: ``Traverser``'s four, walked by ``TwoLevelDDA``.
+
+    storage: a ``gridrt.layout`` storage built over the grid (its leaf cells as cells); top: its
+    ``TopCells``; constants: the top grid's ``GridConstants``; intersector, skip_empty,
+    per_iteration: as ``Traverser``.
+    """
+
+    def __init__(self, storage, top: TopCells, constants: GridConstants, intersector: str,
+                 skip_empty: bool | None = None, per_iteration: int | None = None):
+        super().__init__(storage, constants, intersector, skip_empty, per_iteration)
+        self.dda = TwoLevelDDA(constants, storage, top, self.skip_empty)
