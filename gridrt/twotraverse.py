@@ -27,6 +27,7 @@ LEAF_BITS = 8
 """Bits per axis of a top cell record's leaf resolution (``gridrt.twolevel``)."""
 
 
+
 class TopCells:
     """The top grid's records on the device: ``top`` (2T,) UInt32, the words of
     ``TwoLevelGrid.top``. A PyTree, so a frozen frame takes it as an input; the leaf cells are the
@@ -186,14 +187,22 @@ class TwoLevelDDA:
         inside = m.Bool(True)
         full = m.Bool(False)
         if top_step:
-            top_reach = dr.select(in_leaf, 1, m.Int32(w.loff)) if self.skip_empty else None
-            # the top DDA's distances relative to the entry t, as the leaf walls are
-            t_exit, cell, tnext, inside = self.grid.advance(dataclasses.replace(entry.top, tbase=F(0)), w.cell, w.tnext,
-                                                            top_reach)
-            w = TwoLevelWalk(w.search, cell, tnext, w.lres, w.loff, w.lcell, w.ldelta, w.linv)
-            w, full = self._enter(w, entry, t_exit, top_step & inside)
+            t_exit, inside, w, full = self._top(entry, w, in_leaf, top_step, t_exit)
         k, end = self._fetch(w, leaf_step | full)
         return entry.top.tbase + t_exit, inside, w, k, end
+
+    def _top(self, entry: TwoLevelEntry, w: TwoLevelWalk, in_leaf, top_step, t_leaf):
+        """The top step of the lanes ``top_step`` and their entry into the new top cell:
+        (t_exit relative to the entry t, inside, w, full); other lanes keep t_leaf and w."""
+        m, F = self.types.m, self.types.Float
+        top_reach = dr.select(in_leaf, 1, m.Int32(w.loff)) if self.skip_empty else None
+        # the top DDA's distances relative to the entry t, as the leaf walls are
+        t_exit, cell, tnext, inside = self.grid.advance(dataclasses.replace(entry.top, tbase=F(0)), w.cell, w.tnext,
+                                                        top_reach)
+        w = TwoLevelWalk(w.search, dr.select(top_step, cell, w.cell), dr.select(top_step, tnext, w.tnext), w.lres,
+                         w.loff, w.lcell, w.ldelta, w.linv)
+        w, full = self._enter(w, entry, t_exit, top_step & inside)
+        return dr.select(top_step, t_exit, t_leaf), ~top_step | inside, w, full
 
     def _leave(self, entry: TwoLevelEntry, w: TwoLevelWalk, visitor, state, k, end):
         """(w, k, end): ``w`` stepped on, the lanes that left the grid, passed t_end or the visitor's
