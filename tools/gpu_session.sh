@@ -51,7 +51,7 @@ step query 60 python3 benchmarks/bench_query.py --backend cuda --out "$work/quer
 step query_arrays 30 python3 tools/check_query_cuda.py --out "$work/query_arrays.cuda.txt"
 # each acceleration structure (gridrt.structures) beside OptiX on the paper and stress scenes, in turn:
 # build ms, MiB, closest-hit Mrays/s, Whitted fps (gpu variant, frozen) -> structures/tables/structures.*.cuda.*
-step structures 150 python3 -m harness structures --backend cuda --scale 1 --frames 10 --results "$work/structures"
+step structures 210 python3 -m harness structures --backend cuda --scale 1 --frames 10 --results "$work/structures"
 # what limits the kernels: registers and spills from the driver, the PTX's instruction mix
 step resources 60 python3 tools/kernel_resources.py --scene Pri_V Bunny Dragon --variant gpu gpu-ml gpu-ii
 step hits 90 python3 benchmarks/bench_hits.py --backend cuda --scenes Bunny Dragon Buddha --grid scene auto 256 \
