@@ -65,18 +65,24 @@ def test_kdtree_leaves_hold_every_triangle_at_each_of_its_points():
     assert s.mean_per_leaf < 16
 
 
-def test_kdtree_cuts_away_the_empty_space_around_a_small_object():
-    """A small sphere in a large empty box (the teapot in a stadium): a ray into the sphere's
-    leaves tests a handful of triangles, not all of them."""
+def _sphere_on_a_floor(structure: str, half: float):
+    """A small sphere over a floor 2 * half wide (the teapot in a stadium), its query, and 2000
+    rays into the sphere: (F, q, O, D)."""
     v, f = analytic.icosphere(3)
-    floor = np.array([[-1e3, -1.0, -1e3], [1e3, -1.0, -1e3], [1e3, -1.0, 1e3], [-1e3, -1.0, 1e3]], np.float32)
+    floor = np.array([[-half, -1.0, -half], [half, -1.0, -half], [half, -1.0, half], [-half, -1.0, half]], np.float32)
     V = np.concatenate([v, floor]).astype(np.float32)
     F = np.concatenate([f, len(v) + np.array([[0, 1, 2], [0, 2, 3]])]).astype(np.int32)
-    q = gridrt.HitQuery((V, F), "moller", backend="llvm", structure="kdtree")
+    q = gridrt.HitQuery((V, F), "moller", backend="llvm", structure=structure)
     rng = np.random.default_rng(1)
     o = np.tile(np.float32([0, 0, 5]), (2000, 1))
     d = (rng.uniform(-0.1, 0.1, (2000, 3)) - [0, 0, 1]).astype(np.float32)
-    O, D = q.device_rays(o, d)
+    return F, q, *q.device_rays(o, d)
+
+
+def test_kdtree_cuts_away_the_empty_space_around_a_small_object():
+    """A small sphere in a large empty box: a ray into the sphere's leaves tests a handful of
+    triangles, not all of them."""
+    F, q, O, D = _sphere_on_a_floor("kdtree", 1e3)
     hit, work = q.traverser.closest(O, D, count=True)
     assert hit.valid.numpy().all()
     assert work.tested.numpy().mean() < 0.05 * len(F)
@@ -103,16 +109,8 @@ def test_kdtree_counting_work_leaves_hits_unchanged():
 def test_twolevel_refines_the_cell_of_a_small_dense_object():
     """A sphere in a large box: the top cell holding it gets its own fine grid, and a ray into it
     tests a handful of its triangles."""
-    v, f = analytic.icosphere(3)
-    floor = np.array([[-50, -1.0, -50], [50, -1.0, -50], [50, -1.0, 50], [-50, -1.0, 50]], np.float32)
-    V = np.concatenate([v, floor]).astype(np.float32)
-    F = np.concatenate([f, len(v) + np.array([[0, 1, 2], [0, 2, 3]])]).astype(np.int32)
-    q = gridrt.HitQuery((V, F), "moller", backend="llvm", structure="two-level")
+    F, q, O, D = _sphere_on_a_floor("two-level", 50.0)
     assert q.grid.stats.max_leaf_resolution > 1
-    rng = np.random.default_rng(1)
-    o = np.tile(np.float32([0, 0, 5]), (2000, 1))
-    d = (rng.uniform(-0.1, 0.1, (2000, 3)) - [0, 0, 1]).astype(np.float32)
-    O, D = q.device_rays(o, d)
     hit, work = q.traverser.closest(O, D, count=True)
     assert hit.valid.numpy().all()
     assert work.tested.numpy().mean() < 0.05 * len(F)
