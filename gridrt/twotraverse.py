@@ -95,6 +95,7 @@ class TwoLevelDDA:
 
     # -- entry and stepping --------------------------------------------------------------------
     def enter(self, o, d, tmin, tmax, active) -> TwoLevelEntry:
+        """``GridDDA.enter`` into the top grid, with the ray's per-axis constants of the leaf walk."""
         entry = self.grid.enter(o, d, tmin, tmax, active)
         F = self.types.Float
         F64 = dr.float64_array_t(F)
