@@ -14,9 +14,6 @@ Empty leaf cells are skipped by their reach (``TwoLevelGrid.empty_reach``) as th
 """
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
-
 import drjit as dr
 
 from .dda import Entry, GridConstants, GridDDA
@@ -47,14 +44,14 @@ class TopCells:
         return 4 * dr.width(self.top)
 
 
-@dataclass
 class TwoLevelEntry:
     """A ray's entry (``TwoLevelDDA.enter``): the top grid's ``Entry``; per axis, the ray origin's
     place in its top cell (0-1), which fixes its leaf cell on the axes it runs parallel to, and the
-    reciprocal of the top DDA's step (0 on a still axis)."""
-    top: Entry
-    gfrac: object
-    inv_tdelta: object
+    reciprocal of the top DDA's step (0 on a still axis). Per-ray constants of the walk."""
+    DRJIT_STRUCT = {"top": Entry, "gfrac": object, "inv_tdelta": object}
+
+    def __init__(self, top=None, gfrac=None, inv_tdelta=None):
+        self.top, self.gfrac, self.inv_tdelta = top, gfrac, inv_tdelta
 
 
 class Where:
@@ -187,7 +184,7 @@ class TwoLevelDDA:
                          w.linv)
         inside = m.Bool(True)
         full = m.Bool(False)
-        if top_step:
+        if dr.hint(top_step, exclude=[self, entry]):
             t_exit, inside, w, full = self._top(entry, w, in_leaf, top_step, t_exit)
         k, end = self._fetch(w, leaf_step | full)
         return entry.top.tbase + t_exit, inside, w, k, end
@@ -198,8 +195,9 @@ class TwoLevelDDA:
         m, F = self.types.m, self.types.Float
         top_reach = dr.select(in_leaf, 1, m.Int32(w.loff)) if self.skip_empty else None
         # the top DDA's distances relative to the entry t, as the leaf walls are
-        t_exit, cell, tnext, inside = self.grid.advance(dataclasses.replace(entry.top, tbase=F(0)), w.cell, w.tnext,
-                                                        top_reach)
+        e = entry.top
+        relative = Entry(e.search, e.t_end, e.cell, e.tnext, e.tdelta, e.step, F(0))
+        t_exit, cell, tnext, inside = self.grid.advance(relative, w.cell, w.tnext, top_reach)
         w = TwoLevelWalk(w.search, dr.select(top_step, cell, w.cell), dr.select(top_step, tnext, w.tnext), w.lres,
                          w.loff, w.lcell, w.ldelta, w.linv)
         w, full = self._enter(w, entry, t_exit, top_step & inside)
@@ -250,18 +248,19 @@ class TwoLevelDDA:
         """``GridDDA._walk_fused`` over the leaf cells: each iteration visits up to
         ``per_iteration`` references of the current leaf cell, then steps once none is left."""
         w, k, end = self._start(entry)
-        while dr.hint(w.search, label=label):
+        # the loop state: the walk, the cell's range, the query's state and the work (GridDDA's)
+        while dr.hint(w.search, label=label, exclude=[self, entry, visitor, per_iteration]):
             if work is not None:
                 work.iterations += 1
             for _ in range(per_iteration):
-                if w.search & (k < end):
+                if dr.hint(w.search & (k < end), exclude=[self, visitor]):
                     state, go_on = visitor.visit(state, k, w.where(), w.search)
                     if go_on is not None:
                         w.search &= go_on
                     k += 1
                     if work is not None:
                         work.tested += 1
-            if w.search & (k >= end):
+            if dr.hint(w.search & (k >= end), exclude=[self, entry, visitor]):
                 w, k, end = self._leave(entry, w, visitor, state, k, end)
                 if work is not None:
                     work.stepped += 1
@@ -271,9 +270,9 @@ class TwoLevelDDA:
     def _walk_cells(self, entry: TwoLevelEntry, visitor, state, work, label):
         """An outer loop over the leaf cells and an inner one over each one's references."""
         w, k, end = self._start(entry)
-        while dr.hint(w.search, label=label):
+        while dr.hint(w.search, label=label, exclude=[self, entry, visitor]):
             start = k
-            while dr.hint(w.search & (k < end), label=label + "-cell"):
+            while dr.hint(w.search & (k < end), label=label + "-cell", exclude=[self, visitor]):
                 state, go_on = visitor.visit(state, k, w.where(), w.search)
                 if go_on is not None:
                     w.search &= go_on
