@@ -9,8 +9,7 @@ scene x variant on one backend (the GPU machine, which has no libLLVM) into ``DI
 (float32, with the device named); ``compare`` renders the same on this machine's backend and
 prints, per pair, SSIM, PSNR (sRGB and linear), the off-pixel fraction (1/255 on sRGB) and the
 largest linear difference, and writes the table as Markdown. The exit status is 1 when any pair
-falls below the Mitsuba gate's thresholds for its variant (``harness.gate``): two backends of one
-tracer must agree at least as well as the tracer agrees with Mitsuba.
+falls below ``AGREEMENT``.
 """
 from __future__ import annotations
 
@@ -21,9 +20,18 @@ import sys
 
 import numpy as np
 
+from . import gate
 from .scenes import scene_paths, size_at_width
 
 DEFAULT_VARIANTS = ("gpu", "gpu-ii", "watertight")
+
+# What two backends of one tracer agree to, measured (results/validation-summary/cuda-vs-llvm.h200.md:
+# an NVIDIA H200 against a 2-core AMD EPYC, 160 px wide, gpu / gpu-ii / watertight on every scene):
+# 43 of 48 pairs within 1.4e-4 (PSNR >= 104 dB); the other 5 differ in one or two pixels where a ray
+# passes an edge (the GPU's fused multiply-adds and approximate rcp/sqrt): SSIM >= 0.997353, PSNR
+# >= 44.63 dB (stress_million, gpu), off pixels <= 0.010 %. The thresholds leave a margin under
+# those; the off-pixel limit is five times the worst measured.
+AGREEMENT = gate.Thresholds(ssim=0.995, psnr_srgb=40.0, off_pixels=0.0005)
 
 
 def render_all(paths, variants, backend: str, width: int, log=print) -> dict[str, np.ndarray]:
@@ -58,7 +66,7 @@ def save(args) -> int:
 
 def compare(args) -> int:
     import gridrt
-    from harness import gate, metrics
+    from harness import metrics
     from harness.files import replacing
     data = np.load(os.path.join(args.dir, "images.npz"))
     meta = json.loads(str(data["__meta__"]))
@@ -73,14 +81,15 @@ def compare(args) -> int:
     here = gridrt.backend.device_name(backend)
     lines = [f"# {meta['backend']} against {backend}: the same variant's images", "",
              f"{meta['backend']}: {meta['device']}; {backend}: {here}; {meta['width']} px wide. "
-             f"`python -m harness backends compare` (thresholds: the Mitsuba gate's for the variant).", "",
+             f"`python -m harness backends compare` (thresholds: SSIM >= {AGREEMENT.ssim}, PSNR >= "
+             f"{AGREEMENT.psnr_srgb} dB, off pixels <= {100 * AGREEMENT.off_pixels:g}%).", "",
              "| scene | variant | SSIM | PSNR sRGB | PSNR linear | off pixels | max abs | verdict |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
     failed = 0
     for key in sorted(theirs):
         scene, variant = key.split("/")
         f = metrics.compare(theirs[key], ours[key])
-        th = gate.thresholds_for(variant)
+        th = AGREEMENT
         ok = f["ssim"] >= th.ssim and f["psnr_srgb"] >= th.psnr_srgb and f["off_pixels"] <= th.off_pixels
         failed += not ok
         lines.append(f"| {scene} | {variant} | {f['ssim']:.6f} | {f['psnr_srgb']:.2f} | {f['psnr_linear']:.2f} | "

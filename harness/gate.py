@@ -1,8 +1,11 @@
 """The image-quality gate: a gridrt render passes when it matches Mitsuba's ``whitted`` render.
 
-``check(gridrt_img, mitsuba_img, gridrt_hits, aov)`` compares a gridrt frame with the reference of
-the same scene (harness.mitsuba_ref) and returns a ``GateResult``; ``keep_failure`` stores what a
-person needs to look at a failure.
+``check(gridrt_img, mitsuba_img, gridrt_hits, aov, variant, scene, setting)`` compares a gridrt
+frame with the reference of the same scene (harness.mitsuba_ref) and returns a ``GateResult``;
+``keep_failure`` stores what a person needs to look at a failure. The thresholds depend on the
+``Setting`` (size and sampling) they were measured at: ``CI`` (96 px, spp 1, every scene x
+variant in ``make test``), ``BOUNCE`` (160 px, spp 2: enough pixels to see one bounce more or
+less) and ``ANY`` (every other size, looser).
 """
 from __future__ import annotations
 
@@ -21,41 +24,110 @@ from . import metrics
 class Thresholds:
     ssim: float            # SSIM of the sRGB images, at least
     psnr_srgb: float       # PSNR of the sRGB images in dB, at least
-    hit_agreement: float   # fraction of pixels whose primary hit is the triangle Mitsuba hits, at least
     off_pixels: float      # fraction of pixels off by more than 1/255 in sRGB, at most
+    hit_agreement: float | None = None  # fraction of pixels whose primary hit is the triangle Mitsuba hits, at least
 
 
-# All thresholds live here.
+@dataclasses.dataclass(frozen=True)
+class Allowance:
+    """Looser thresholds for some variants on one scene of a setting, with what they measured."""
+    scene: str
+    variants: tuple[str, ...] | None  # None: every variant
+    thresholds: Thresholds
+    measured: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """A size and sampling the gate runs at, with the thresholds correct renders meet there.
+
+    width: image width (the height keeps the scene's aspect ratio), spp: samples per pixel axis;
+    None: any. ``allowances`` are the documented exceptions, case by case.
+    """
+    name: str
+    width: int | None
+    spp: int | None
+    thresholds: Thresholds
+    allowances: tuple[Allowance, ...] = ()
+
+    def thresholds_for(self, scene: str | None = None, variant: str | None = None) -> Thresholds:
+        for a in self.allowances:
+            if a.scene == scene and (a.variants is None or variant in a.variants):
+                return a.thresholds
+        return self.thresholds
+
+
+# All thresholds live here, each beside the measurement that justifies it. fp16 is held to the
+# thresholds of the other variants: its reference is rendered from the scene rounded to half
+# precision as fp16 stores it (``STORED_AS``), so the rounding is no error of its own.
 #
-# Measured at width 96 on llvm_ad_rgb (Mitsuba 3.9.1 / Embree) against gridrt on all 16 scenes of
-# scenes/*.toml, every variant but fp16 (python -m harness validate --backend llvm --width 96):
-#   SSIM 1.000000 and PSNR(sRGB) >= 84.6 dB, off pixels <= 0.014 %, hits >= 99.986 % everywhere,
-#   except the classic intersector (gpu, gpu-ml) on stress_thin: SSIM 0.999602, PSNR 47.2 dB,
-#   off 0.029 %, hits 99.971 %; and on stress_million: SSIM 0.999978, PSNR 62.7 dB.
-# Deliberately broken renders (tests/test_gate.py), same setup:
-#   shadows off:          SSIM 0.923 / 0.935, PSNR 26.2 / 23.5 dB, off 9.8 / 3.3 %  (Pri_III / Dist_I)
-#   camera 1 px sideways: SSIM 0.846 / 0.771, PSNR 24.1 / 21.0 dB, hits 70.2 / 77.7 % (Bunny / Dist_I)
-#   ior x 0.9:            SSIM 0.942, PSNR 28.5 dB, off 9.6 % (tree_glass); Dist_I see below.
+# Correct renders, measured on llvm_ad_rgb (Mitsuba 3.9.1 / Embree) against gridrt on all 16 scenes
+# of scenes/*.toml with every variant, on a 2-core Intel Xeon:
+#   CI (python -m harness validate --backend llvm --width 96): SSIM >= 0.9999997, PSNR(sRGB) >=
+#     84.64 dB (stress_million, Moller-Trumbore), off pixels <= 0.014 %, hits >= 99.986 %; fp16
+#     against its rounded scene >= 104.9 dB (stress_teapot_stadium); except the classic intersector
+#     (gpu, gpu-ml) on stress_thin (SSIM 0.999594, PSNR 47.23 dB, off 0.029 %, hits 99.971 %) and
+#     on stress_million (SSIM 0.999978, PSNR 62.73 dB).
+#   BOUNCE (python -m harness validate --backend llvm --width 160 --spp 2): SSIM >= 0.999837,
+#     PSNR >= 61.66 dB (Bunny, Moller-Trumbore; stress_million 62.54 dB, Dragon 64.14 dB, Dist_I
+#     64.30 dB, fp16 64.42 dB: a few samples on a silhouette or shadow edge land on the other
+#     side), off pixels <= 0.016 %, hits >= 99.984 %; except stress_thin (SSIM >= 0.999699, PSNR
+#     51.46 dB with Moller-Trumbore, 53.57 dB fp16, 55.57 dB classic; off <= 0.057 %).
+# Defects injected into gridrt alone (harness.defects; python -m harness defects, cpu-ii, on the
+# same CPU: results/gate-defects.intel-xeon-2c.txt), on Dist_I, Alexandra and Pri_III:
+#   CI:     SSIM <= 0.999847 and PSNR <= 51.52 dB (max_depth 1 on Pri_III; Phong exponent x 2
+#           48.50-50.24 dB, lights 3% dimmer 42.58-45.10 dB, no specular 42.16-43.08 dB).
+#   BOUNCE: SSIM <= 0.999812 and PSNR <= 56.35 dB (max_depth 1 on Pri_III).
+# At CI the PSNR threshold sits 9.6 dB under the worst correct render and 23 dB over the best
+# defect; at BOUNCE 3.7 dB under and 1.6 dB over: a thin margin, but the BOUNCE setting sees the
+# extra bounce's pixels (max_depth 1 on Alexandra: 43.67 dB at CI, 45.66 dB at BOUNCE). The old
+# thresholds (SSIM 0.99, 40 dB) let no-specular, ns x 2 and max_depth 1 through on SSIM and PSNR.
 #
 # SSIM and PSNR average over the image and miss errors confined to a small region: with the
 # glass of Dist_I (a few hundred pixels at width 96) given ior x 0.9, SSIM is 0.99915 and PSNR
-# 48.2 dB (even 1/ior gives 0.9952 and 40.3 dB), all passing. The off-pixel fraction catches it
-# (0.51 %; 0.28 % for ior x 1.1, 0.93 % for 1/ior) while correct renders stay <= 0.03 %.
-THRESHOLDS = Thresholds(ssim=0.99, psnr_srgb=40.0, hit_agreement=0.999, off_pixels=0.002)
+# 48.2 dB. The off-pixel fraction catches it (0.51 %; 0.28 % for ior x 1.1, 0.93 % for 1/ior)
+# while correct renders stay <= 0.06 %.
+CI = Setting(
+    "ci", 96, 1, Thresholds(ssim=0.99995, psnr_srgb=75.0, off_pixels=0.002, hit_agreement=0.999),
+    allowances=(
+        Allowance("stress_thin", ("gpu", "gpu-ml"), Thresholds(ssim=0.999, psnr_srgb=44.0, off_pixels=0.002,
+                                                               hit_agreement=0.999),
+                  "SSIM 0.999594, PSNR 47.23 dB, off 0.029 %, hits 99.971 %: the classic test lets rays "
+                  "slip between the slivers' shared edges"),
+        Allowance("stress_million", ("gpu", "gpu-ml"), Thresholds(ssim=0.9999, psnr_srgb=58.0, off_pixels=0.002,
+                                                                  hit_agreement=0.999),
+                  "SSIM 0.999978, PSNR 62.73 dB, off 0.014 %, hits 99.986 %"),
+    ))
+BOUNCE = Setting(
+    "bounce", 160, 2, Thresholds(ssim=0.9995, psnr_srgb=58.0, off_pixels=0.002, hit_agreement=0.999),
+    allowances=(
+        Allowance("stress_thin", None, Thresholds(ssim=0.999, psnr_srgb=48.0, off_pixels=0.002, hit_agreement=0.999),
+                  "SSIM >= 0.999699, PSNR 51.46 dB (Moller-Trumbore) / 55.57 dB (classic), off <= 0.057 %"),
+    ))
+# Any other size or sampling (python -m harness validate's default 256 px): the figures measured
+# there (results/validation-summary/: llvm.amd-epyc-2c.csv, cuda.h100.csv, cuda.h200.csv, 256 px)
+# reach SSIM 0.998938 and PSNR 41.72 dB (stress_thin, gpu-ii, CUDA), hits 99.99 %.
+ANY = Setting("any", None, None, Thresholds(ssim=0.998, psnr_srgb=40.0, off_pixels=0.002, hit_agreement=0.999))
 
-# fp16 stores vertices and normals in half precision (11-bit significand: positions move by up to
-# 2^-11 of their magnitude), so silhouettes and shadow edges shift by a fraction of a pixel and
-# some primary hits land on the neighbouring triangle. Measured (same setup): SSIM >= 0.9804
-# (stress_thin; >= 0.9971 elsewhere), PSNR >= 28.6 dB (stress_thin; >= 40.1 elsewhere), hit
-# agreement >= 99.056 % (Bunny), off pixels <= 11.0 % (Bunny). Its gate only catches gross errors.
-VARIANT_THRESHOLDS = {
-    "fp16": Thresholds(ssim=0.97, psnr_srgb=25.0, hit_agreement=0.985, off_pixels=0.2),
-}
+SETTINGS = {s.name: s for s in (CI, BOUNCE, ANY)}
 
 
-def thresholds_for(variant: str | None) -> Thresholds:
-    """The thresholds a gridrt variant is held to."""
-    return VARIANT_THRESHOLDS.get(variant, THRESHOLDS)
+def setting_for(width: int | None, spp: int | None) -> Setting:
+    """The setting measured at this width and sampling, else ``ANY``."""
+    for s in SETTINGS.values():
+        if s.width == width and s.spp == spp:
+            return s
+    return ANY
+
+
+def thresholds_for(variant: str | None = None, scene: str | None = None, setting: Setting = ANY) -> Thresholds:
+    """The thresholds a gridrt variant is held to on a scene (its name) at a setting."""
+    return setting.thresholds_for(scene, variant)
+
+
+STORED_AS = {"fp16": np.float16}
+"""gridrt variant -> the float type it stores vertices and normals in, where not float32: its
+reference is rendered from them rounded so (``mitsuba_ref``'s ``stored_as``)."""
 
 
 @dataclasses.dataclass
@@ -94,15 +166,15 @@ def pixel_hit_agreement(gridrt_tri: np.ndarray, aov_tri: np.ndarray) -> float:
 
 
 def check(gridrt_img, mitsuba_img, gridrt_hits=None, aov=None, variant: str | None = None,
-          thresholds: Thresholds | None = None) -> GateResult:
+          scene: str | None = None, setting: Setting = ANY, thresholds: Thresholds | None = None) -> GateResult:
     """Gate a gridrt frame against the Mitsuba reference of the same scene.
 
     gridrt_img, mitsuba_img: (H, W, 3) linear RGB. gridrt_hits: ``Renderer.primary_hits()``, i.e.
     (t (H, W), tri (H, W) int32, -1 on a miss); aov: ``mitsuba_ref.render_aov()``, i.e.
     {'t', 'tri'}; the hit check runs when both are given. ``thresholds`` default to the
-    variant's (``thresholds_for``).
+    variant's on the scene (its name) at ``setting`` (``thresholds_for``).
     """
-    th = thresholds or thresholds_for(variant)
+    th = thresholds or thresholds_for(variant, scene, setting)
     a, b = np.asarray(gridrt_img), np.asarray(mitsuba_img)
     reasons = []
     if a.shape != b.shape:
@@ -126,7 +198,7 @@ def check(gridrt_img, mitsuba_img, gridrt_hits=None, aov=None, variant: str | No
         if same.any():
             ta, tb = np.asarray(t, np.float64)[same], np.asarray(aov["t"], np.float64)[same]
             figures["t_max_rel"] = float(np.max(np.abs(ta - tb) / np.maximum(np.abs(tb), 1e-30)))
-        if not agree >= th.hit_agreement:
+        if th.hit_agreement is not None and not agree >= th.hit_agreement:
             reasons.append(f"primary hits agree on {100 * agree:.3f}% of pixels < {100 * th.hit_agreement:.1f}%")
     return GateResult(passed=not reasons, figures=figures, reasons=reasons, thresholds=th)
 

@@ -321,7 +321,9 @@ class Reference:
 
     ``Reference(source, variant=None, **kw)``; ``render()`` -> (H, W, 3) float32 linear RGB.
     ``kw``: the scene overrides width, height, max_depth, spp (samples per pixel axis), ray_tree
-    (None keeps the file's), and the integrator's shadows / output. ``render(frozen=True)``
+    (None keeps the file's), ``stored_as`` (a float dtype the vertices and normals are rounded
+    to, as a renderer storing them so sees them: ``mitsuba_scene.to_mitsuba``), and the
+    integrator's shadows / output. ``render(frozen=True)``
     replays a ``dr.freeze`` recording of the render, the integrator passed in as an input; its
     first call checks that the recorded image equals the traced one bit for bit and raises
     otherwise.
@@ -329,11 +331,12 @@ class Reference:
 
     def __init__(self, source, variant: str | None = None, **kw):
         overrides, props = _split(dict(kw))
+        stored_as = props.pop("stored_as", None)
         set_variant(variant)
         self.variant = mi.variant()
         self.file = scene_file(source, **overrides)
         self.spp = self.file.spp
-        self.converted = to_mitsuba(self.file)
+        self.converted = to_mitsuba(self.file, stored_as=stored_as)
         self.mi_scene = self.converted.scene
         desc = {"type": "whitted", "max_depth": self.file.max_depth, "ray_tree": self.file.ray_tree, **props}
         self.integrator = mi.load_dict(desc)
@@ -363,21 +366,22 @@ def render_whitted(source, variant: str | None = None, **kw) -> np.ndarray:
     """Mitsuba's render of a scene with the ``whitted`` integrator: (H, W, 3) float32 linear RGB.
 
     ``variant``: 'llvm_ad_rgb', 'cuda_ad_rgb' (or 'llvm'/'cuda'), None = CUDA when available.
-    ``kw``: scene overrides (width, height, max_depth, spp, ray_tree) and integrator properties
-    (shadows, output).
+    ``kw``: scene overrides (width, height, max_depth, spp, ray_tree), ``stored_as`` (see
+    ``Reference``) and integrator properties (shadows, output).
     """
     return Reference(source, variant=variant, **kw).render()
 
 
-def render_aov(source, variant: str | None = None, **overrides) -> dict[str, np.ndarray]:
-    """Primary hits through Mitsuba's stock ``aov`` integrator, one sample at each pixel centre.
+def render_aov(source, variant: str | None = None, stored_as=None, **overrides) -> dict[str, np.ndarray]:
+    """Primary hits through Mitsuba's stock ``aov`` integrator, one sample at each pixel centre
+    (``stored_as``: see ``Reference``; ``overrides``: the scene's, spp ignored).
 
     Returns ``t`` (H, W) float32: distance from the eye along the unit ray (0 on a miss), and
     ``tri`` (H, W) int32: the scene triangle hit (docs/scene-format.md's numbering), -1 on a miss.
     """
     activate(variant)
     sf = scene_file(source, **{k: v for k, v in overrides.items() if k != "spp"})
-    ms = to_mitsuba(sf, spp=1)
+    ms = to_mitsuba(sf, spp=1, stored_as=stored_as)
     aov = mi.load_dict({"type": "aov", "aovs": "dd:depth,pi:prim_index,si:shape_index"})
     out = np.array(mi.render(ms.scene, integrator=aov, spp=1, seed=0), dtype=np.float64)
     depth, prim, shape = out[..., 0], out[..., 1], out[..., 2]

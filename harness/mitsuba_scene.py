@@ -125,11 +125,25 @@ class MitsubaScene:
     far: float
 
 
-def to_mitsuba(sf: SceneFile, spp: int | None = None) -> MitsubaScene:
+def round_shapes(shapes, dtype) -> None:
+    """Round every shape's vertex positions and normals to ``dtype`` (np.float16, say) and back to
+    float32, in place: the geometry a renderer that stores them in ``dtype`` sees."""
+    for shape in shapes:
+        params = mi.traverse(shape)
+        for key in ("vertex_positions", "vertex_normals"):
+            if key in params.keys() and dr.width(params[key]):
+                params[key] = mi.Float(np.array(params[key], np.float32).astype(dtype).astype(np.float32))
+        params.update()
+
+
+def to_mitsuba(sf: SceneFile, spp: int | None = None, stored_as=None) -> MitsubaScene:
     """The ``mi.Scene`` of a scene file (active variant): shapes ``shape<k>`` by Mitsuba's loaders,
     a ``point`` emitter per light (``intensity`` = the light's RGB; Mitsuba's point emitter falls off
-    as ``I / r^2`` as docs/whitted.md's lights do), the ``perspective`` sensor."""
+    as ``I / r^2`` as docs/whitted.md's lights do), the ``perspective`` sensor. ``stored_as``: a
+    float dtype the shapes' vertices and normals are rounded to (``round_shapes``), None: as read."""
     shapes = load_shapes(sf)
+    if stored_as is not None:
+        round_shapes(shapes, stored_as)
     bbox = mi.ScalarBoundingBox3f()
     for s in shapes:
         bbox.expand(s.bbox())

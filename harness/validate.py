@@ -1,11 +1,13 @@
 """``python -m harness validate``: gridrt against Mitsuba's whitted integrator, scene by scene.
 
     python -m harness validate [--scene NAME|PATH ...] [--variant NAME ...] [--backend llvm|cuda]
-                               [--width W] [--out DIR]
+                               [--width W] [--spp N] [--out DIR]
 
 For every scene x variant it prints SSIM, PSNR on sRGB, PSNR linear (peak = the reference's
 maximum), mean FLIP (``harness.metrics.mean_flip``), the off-pixel fraction (sRGB, 1/255), the
-primary-hit agreement with Mitsuba's ``aov`` and the gate's verdict, and writes under
+primary-hit agreement with Mitsuba's ``aov`` and the gate's verdict (the thresholds of
+``gate.setting_for(width, spp)``: CI at 96 px and spp 1, BOUNCE at 160 px and spp 2, ANY else; fp16
+against the scene rounded to half precision, ``gate.STORED_AS``), and writes under
 ``results/validation/<backend>/<scene>/``: ``mitsuba.{png,exr}``, ``<variant>.{png,exr}``,
 ``<variant>-error.png`` (absolute difference, ``metrics.error_map``), ``<variant>-flip.png`` (the
 FLIP map in magma) and ``summary.json`` / ``summary.csv`` for the whole run (``python -m harness
@@ -54,29 +56,35 @@ HEADER = (f"{'scene':<24} {'variant':<11} {'SSIM':>9} {'PSNR sRGB':>9} {'PSNR li
 _REFERENCE: dict = {}
 
 
-def _reference(path: str, width: int | None, backend: str) -> dict:
-    """The scene and Mitsuba's renders of it (whitted, aov), or the error making them; the last
-    scene is kept, so that its variants, which follow it, share one reference."""
-    key = (path, width, backend)
+def _reference(path: str, width: int | None, backend: str, spp: int | None = None,
+               variant: str | None = None) -> dict:
+    """The scene and Mitsuba's renders of it (whitted, aov) for ``variant`` (its vertices and normals
+    rounded as the variant stores them: ``gate.STORED_AS``), or the error making them; the last
+    scene's are kept, so that its variants, which follow it, share them."""
+    from . import gate
+    key = (path, width, backend, spp, gate.STORED_AS.get(variant))
     if key not in _REFERENCE:
         from gridrt.sceneio import load_scene
 
         from . import mitsuba_ref as mr
-        _REFERENCE.clear()
+        if any(k[:4] != key[:4] for k in _REFERENCE):
+            _REFERENCE.clear()
         w, h = size_at_width(path, width)
         try:
-            scene = load_scene(path, width=w, height=h)
+            scene = load_scene(path, width=w, height=h, spp=spp)
             t0 = time.perf_counter()
-            # the reference reads the file itself, with the same overrides
-            ref = mr.render_whitted(path, mr.MITSUBA_VARIANTS[backend], width=w, height=h)
-            aov = mr.render_aov(path, mr.MITSUBA_VARIANTS[backend], width=w, height=h)
+            # the reference reads the file itself, with the same overrides, its vertices stored as
+            # the variant stores them
+            stored = {"width": w, "height": h, "spp": spp, "stored_as": gate.STORED_AS.get(variant)}
+            ref = mr.render_whitted(path, mr.MITSUBA_VARIANTS[backend], **stored)
+            aov = mr.render_aov(path, mr.MITSUBA_VARIANTS[backend], **stored)
             _REFERENCE[key] = {"scene": scene, "ref": ref, "aov": aov, "seconds": time.perf_counter() - t0}
         except Exception as e:  # a broken scene must not stop the others
             _REFERENCE[key] = {"error": f"{type(e).__name__}: {e}"}
     return _REFERENCE[key]
 
 
-def validate_case(path: str, variant: str, backend: str, width: int | None) -> dict:
+def validate_case(path: str, variant: str, backend: str, width: int | None, spp: int | None = None) -> dict:
     """One scene x variant against Mitsuba: {'result' (the summary's entry), 'gate' (GateResult),
     'image', 'error_map', 'reference' ((H, W, 3) float32 each), 'scene_line'}; on failure
     {'result'} with an 'error'. Runs in this process or as a cluster task."""
@@ -84,7 +92,7 @@ def validate_case(path: str, variant: str, backend: str, width: int | None) -> d
 
     from . import gate, metrics
     name = os.path.splitext(os.path.basename(path))[0]
-    m = _reference(path, width, backend)
+    m = _reference(path, width, backend, spp, variant)
     if "error" in m:
         return {"result": {"scene": name, "variant": variant, "error": m["error"], "passed": False}}
     scene = m["scene"]
@@ -97,9 +105,10 @@ def validate_case(path: str, variant: str, backend: str, width: int | None) -> d
         gc.collect()  # one renderer at a time
     except Exception as e:
         return {"result": {"scene": name, "variant": variant, "error": f"{type(e).__name__}: {e}", "passed": False}}
-    res = gate.check(img, m["ref"], hits, m["aov"], variant=variant)
+    setting = gate.setting_for(scene.camera.width if width else None, scene.spp)
+    res = gate.check(img, m["ref"], hits, m["aov"], variant=variant, scene=name, setting=setting)
     return {"result": {"scene": name, "variant": variant, "width": scene.camera.width, "height": scene.camera.height,
-                       "seconds": time.perf_counter() - t0, **res.as_dict()},
+                       "seconds": time.perf_counter() - t0, "setting": setting.name, **res.as_dict()},
             "gate": res, "image": img, "error_map": metrics.error_map(img, m["ref"]), "reference": m["ref"],
             "scene_line": f"{scene.camera.width}x{scene.camera.height}, {scene.num_triangles:,} triangles, "
                           f"Mitsuba {m['seconds']:.1f} s"}
@@ -119,6 +128,8 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=flags.count, default=256,
                     help="image width, height following the scene's aspect ratio (default 256; 0: the "
                          "scene's own size)")
+    ap.add_argument("--spp", type=flags.positive_int, default=None,
+                    help="samples per pixel axis, n -> n x n strata (default: the scene's)")
     ap.add_argument("--out", type=flags.directory, default=None, help="output directory (default results/validation/<backend>)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar (with --cluster)")
     cluster.add_arguments(ap)
@@ -157,7 +168,7 @@ def main(argv=None) -> int:
         variants = args.variant or [v for v in gridrt.variants.NAMES
                                     if gridrt.variants.get(v).backend in (None, backend)]
         out_root = args.out or os.path.join(REPO, "results", "validation", backend)
-        cases = [(path, v, backend, width) for path in paths for v in variants]
+        cases = [(path, v, backend, width, args.spp) for path in paths for v in variants]
         print(f"gridrt vs Mitsuba {mr.MITSUBA_VARIANTS[backend]} on {backend}: {len(paths)} scenes x {len(variants)} "
               "variants", flush=True)
         found: dict[int, dict] = {}

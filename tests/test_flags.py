@@ -45,6 +45,8 @@ def _cases(tmp):
         "validate negative width": (["validate", "--width", "-5"], "--width"),
         "validate unknown scene": (["validate", "--scene", "Nonsense"], "--scene"),
         "validate variant": (["validate", "--variant", "nope"], "--variant"),
+        "validate spp zero": (["validate", "--spp", "0"], "--spp"),
+        "defects variant": (["defects", "--variant", "nope"], "--variant"),
         "validate out is a file": (["validate", "--out", str(f)], "--out"),
         "backends negative width": (["backends", "save", "--width", "-1", "--out", d], "--width"),
         "backends out is a file": (["backends", "save", "--out", str(f)], "--out"),
