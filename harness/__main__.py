@@ -7,6 +7,7 @@ COMMANDS = {
     "hits": "harness.hits",            # gridrt hits against Embree and the brute force
     "validate": "harness.validate",    # images against Mitsuba's whitted integrator
     "defects": "harness.defects",      # defects injected into gridrt, against the gate
+    "groundtruth": "harness.groundtruth",  # copies of scenes against Mitsuba's stock direct and path
     "tables": "harness.tables",        # the paper's tables, regenerated
     "ablate": "harness.ablate",        # sweeps and the speed-accuracy trade
     "stability": "harness.stability",  # numerical stress report

@@ -65,7 +65,7 @@ class Setting:
 # of scenes/*.toml with every variant, on a 2-core Intel Xeon:
 #   CI (python -m harness validate --backend llvm --width 96): SSIM >= 0.9999997, PSNR(sRGB) >=
 #     84.64 dB (stress_million, Moller-Trumbore), off pixels <= 0.014 %, hits >= 99.986 %; fp16
-#     against its rounded scene >= 104.9 dB (stress_teapot_stadium); except the classic intersector
+#     against its rounded scene >= 105.1 dB (stress_teapot_stadium); except the classic intersector
 #     (gpu, gpu-ml) on stress_thin (SSIM 0.999594, PSNR 47.23 dB, off 0.029 %, hits 99.971 %) and
 #     on stress_million (SSIM 0.999978, PSNR 62.73 dB).
 #   BOUNCE (python -m harness validate --backend llvm --width 160 --spp 2): SSIM >= 0.999837,
@@ -110,6 +110,13 @@ BOUNCE = Setting(
 ANY = Setting("any", None, None, Thresholds(ssim=0.998, psnr_srgb=40.0, off_pixels=0.002, hit_agreement=0.999))
 
 SETTINGS = {s.name: s for s in (CI, BOUNCE, ANY)}
+
+# Against Mitsuba's stock integrators on the ground-truth copies (harness.groundtruth), every fp32
+# and fp64 variant: measured (python -m harness groundtruth --backend llvm, 96 px, Dist_I and
+# Alexandra, 2-core Intel Xeon) SSIM 1.000000, PSNR >= 122.2 dB (diffuse copies), >= 97.2 dB
+# (mirror copies), off pixels 0; the thresholds leave a wide margin under those, for other sizes
+# and backends.
+GROUND_TRUTH = Thresholds(ssim=0.9999, psnr_srgb=60.0, off_pixels=0.002)
 
 
 def setting_for(width: int | None, spp: int | None) -> Setting:
