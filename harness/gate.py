@@ -70,7 +70,7 @@ class Setting:
 #     on stress_million (SSIM 0.999978, PSNR 62.73 dB).
 #   BOUNCE (python -m harness validate --backend llvm --width 160 --spp 2): SSIM >= 0.999837,
 #     PSNR >= 61.66 dB (Bunny, Moller-Trumbore; stress_million 62.54 dB, Dragon 64.14 dB, Dist_I
-#     64.30 dB, fp16 64.42 dB: a few samples on a silhouette or shadow edge land on the other
+#     64.30 dB, fp16 61.82 dB: a few samples on a silhouette or shadow edge land on the other
 #     side), off pixels <= 0.016 %, hits >= 99.984 %; except stress_thin (SSIM >= 0.999699, PSNR
 #     51.46 dB with Moller-Trumbore, 53.57 dB fp16, 55.57 dB classic; off <= 0.057 %).
 # Defects injected into gridrt alone (harness.defects; python -m harness defects, cpu-ii, on the

@@ -4,6 +4,10 @@ copies of a scene that both they and docs/whitted.md render the same.
     python -m harness groundtruth [--scene NAME ...] [--copy diffuse|mirror ...] [--variant NAME ...]
                                   [--backend llvm|cuda] [--width 96] [--spp 1] [--out DIR]
 
+prints the gate's figures (``harness.gate.GROUND_TRUTH``) per scene x copy x variant and keeps the
+images (EXR, or .npy without OpenImageIO) under results/groundtruth/<backend>/ (not in git); the
+exit status is 1 when any case fails.
+
 A copy keeps a scene's geometry, camera and lights and replaces its materials:
 - ``diffuse``: every material Lambertian with its Kd (Ka = Ks = 0, no mirror, no glass), no
   ambient, no background;
@@ -172,6 +176,12 @@ def main(argv=None) -> int:
     variants = args.variant or [v for v in gridrt.variants.NAMES if gridrt.variants.get(v).precision != "fp16"
                                 and gridrt.variants.get(v).backend in (None, backend)]
     out = args.out or os.path.join(REPO, "results", "groundtruth", backend)
+    try:
+        import OpenImageIO  # noqa: F401
+        save = metrics.write_image
+    except ImportError:  # (the GPU machine has none)
+        def save(path, img):
+            np.save(os.path.splitext(path)[0] + ".npy", img)
     failed = total = 0
     for path in scene_paths(args.scene or list(SCENES)):
         name = os.path.splitext(os.path.basename(path))[0]
@@ -181,10 +191,10 @@ def main(argv=None) -> int:
             ref = render_reference(path, copy, ms.MITSUBA_VARIANTS[backend], w, h, args.spp)
             folder = os.path.join(out, f"{name}-{cname}")
             os.makedirs(folder, exist_ok=True)
-            metrics.write_image(os.path.join(folder, "mitsuba.exr"), ref)
+            save(os.path.join(folder, "mitsuba.exr"), ref)
             for v in variants:
                 res, img = check_case(path, copy, v, ref, backend, w, h, args.spp)
-                metrics.write_image(os.path.join(folder, f"{v}.exr"), img)
+                save(os.path.join(folder, f"{v}.exr"), img)
                 total += 1
                 failed += not res.passed
                 print(f"{name:<12} {cname:<8} {v:<11} {res.summary()}", flush=True)

@@ -16,7 +16,7 @@ out=${1:?usage: gpu_session.sh OUTDIR}
 work=$(mktemp -d)
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} GRIDRT_BACKEND=cuda
 deadline=$(( $(date +%s) + ${GPU_SECONDS:-520} ))   # stay inside one call of the device tool
-only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip tests tiles wavefront records count validate backends grid_device cluster query query_arrays memory} "
+only=" ${GPU_ONLY:-probe probe-gridrt bench structures variants resources hits skip tests tiles wavefront records count validate backends defects groundtruth grid_device cluster query query_arrays memory} "
 step() {  # step NAME SECONDS COMMAND...  (cut short where the deadline comes first); returns its status
   local name=$1 secs=$2; shift 2
   case "$only" in *" $name "*) ;; *) return 0 ;; esac
@@ -71,6 +71,10 @@ step records 75 python3 benchmarks/bench_records.py --backend cuda --scale 1 --f
 step count 20 python3 benchmarks/count_work.py --backend cuda --grid 80 auto
 step validate 120 python3 -m harness validate --backend cuda --width 256 --out "$work/validation"
 step backends 60 python3 -m harness backends save --backend cuda --out "$work/backends"
+# the gate's settings on the card: defects injected into gridrt against Mitsuba's reference at 96 px
+# and at 160 px spp 2, and every variant against Mitsuba's stock direct / path on the ground-truth copies
+step defects 60 python3 -m harness defects --backend cuda --out "$work/gate-defects.cuda.txt"
+step groundtruth 60 python3 -m harness groundtruth --backend cuda --out "$work/groundtruth"
 step grid_device 30 python3 benchmarks/bench_grid_device.py --backend cuda
 # a small ablation in-process, through `--cluster local` (one worker per card), in-process again:
 # same keys and images, fps within the serial runs' noise (needs dask and distributed in .whl)
