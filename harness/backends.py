@@ -89,8 +89,8 @@ def compare(args) -> int:
     for key in sorted(theirs):
         scene, variant = key.split("/")
         f = metrics.compare(theirs[key], ours[key])
-        th = AGREEMENT
-        ok = f["ssim"] >= th.ssim and f["psnr_srgb"] >= th.psnr_srgb and f["off_pixels"] <= th.off_pixels
+        ok = (f["ssim"] >= AGREEMENT.ssim and f["psnr_srgb"] >= AGREEMENT.psnr_srgb
+              and f["off_pixels"] <= AGREEMENT.off_pixels)
         failed += not ok
         lines.append(f"| {scene} | {variant} | {f['ssim']:.6f} | {f['psnr_srgb']:.2f} | {f['psnr_linear']:.2f} | "
                      f"{100 * f['off_pixels']:.3f}% | {f['max_abs']:.2e} | {'agree' if ok else 'DIFFER'} |")

@@ -82,11 +82,15 @@ class Setting:
 # defect; at BOUNCE 3.7 dB under and 1.6 dB over: a thin margin, but the BOUNCE setting sees the
 # extra bounce's pixels (max_depth 1 on Alexandra: 43.67 dB at CI, 45.66 dB at BOUNCE). The old
 # thresholds (SSIM 0.99, 40 dB) let no-specular, ns x 2 and max_depth 1 through on SSIM and PSNR.
+# Broken renders of tests/test_gate.py, measured at CI against the earlier reference:
+#   shadows off:          SSIM 0.923 / 0.935, PSNR 26.2 / 23.5 dB, off 9.8 / 3.3 %  (Pri_III / Dist_I)
+#   camera 1 px sideways: SSIM 0.846 / 0.771, PSNR 24.1 / 21.0 dB, hits 70.2 / 77.7 % (Bunny / Dist_I)
+#   ior x 0.9:            SSIM 0.942, PSNR 28.5 dB, off 9.6 % (tree_glass); Dist_I see below.
 #
 # SSIM and PSNR average over the image and miss errors confined to a small region: with the
 # glass of Dist_I (a few hundred pixels at width 96) given ior x 0.9, SSIM is 0.99915 and PSNR
-# 48.2 dB. The off-pixel fraction catches it (0.51 %; 0.28 % for ior x 1.1, 0.93 % for 1/ior)
-# while correct renders stay <= 0.06 %.
+# 48.2 dB (under CI's 75 dB now). The off-pixel fraction catches it too (0.51 %; 0.28 % for
+# ior x 1.1, 0.93 % for 1/ior) while correct renders stay <= 0.06 %.
 CI = Setting(
     "ci", 96, 1, Thresholds(ssim=0.99995, psnr_srgb=75.0, off_pixels=0.002, hit_agreement=0.999),
     allowances=(
