@@ -102,11 +102,11 @@ class Shader:
         self.traverser = traverser
         self.compact = bool(compact)
         self.bins = RayBins.of(scene) if bin_rays else None
-        self.s = traverser.storage
-        self.t = traverser.types
+        self.storage = traverser.storage
+        self.types = traverser.types
         self.features = self.compiled_features(scene, general)
         self.max_depth = scene.max_depth
-        c = opaque if opaque is not None else self.constants(scene, lambda x: self.t.Vec3(*x))
+        c = opaque if opaque is not None else self.constants(scene, lambda x: self.types.Vec3(*x))
         self.lights, self.background, self.ambient = c["lights"], c["background"], c["ambient"]
 
     @staticmethod
@@ -136,23 +136,23 @@ class Shader:
         return _offset.origin(h.p, h.ng, h.mag, direction)
 
     def surface(self, tri, u, v, d, active):
-        v0, v1, v2 = self.s.triangle(tri, active)
+        v0, v1, v2 = self.storage.triangle(tri, active)
         p = v0 * (1.0 - u - v) + v1 * u + v2 * v
         ng = dr.normalize(dr.cross(v1 - v0, v2 - v0))
         n = ng
         if self.features["normals"]:
-            n0, n1, n2 = self.s.normals(tri, active)
+            n0, n1, n2 = self.storage.normals(tri, active)
             ni = n0 * (1.0 - u - v) + n1 * u + n2 * v
             length = dr.norm(ni)
             n = dr.select(length > 0, ni / length, ng)
         front = dr.dot(ng, d) < 0
         flip = dr.select(front, 1.0, -1.0)
-        mat = self.s.material(self.s.face_material(tri, active), active)
+        mat = self.storage.material(self.storage.face_material(tri, active), active)
         return Hit(p, ng * flip, _offset.magnitude(v0, v1, v2), n * flip, front, mat)
 
     def local(self, h: Hit, d, active):
         """Ambient + Phong of every point light, each attenuated by its shadow ray (Vec3)."""
-        out = self.t.Vec3(0)
+        out = self.types.Vec3(0)
         if self.features["ambient"]:
             out += h.mat.ka * self.ambient
         for pos, intensity in self.lights:
@@ -194,15 +194,15 @@ class Shader:
         dr.eval(o, sdir, dist, lit)  # one kernel for all, before compress and the gathers read them
         idx, real = _compress(lit)
         g = lambda x: dr.gather(type(x), x, idx)
-        out = dr.full(self.t.Float, 1.0, dr.width(lit))
+        out = dr.full(self.types.Float, 1.0, dr.width(lit))
         dr.scatter(out, trace(g(o), g(sdir), g(dist), real), idx, real)
         return out
 
     def shadow_rays(self, h: Hit, active):
         """How many shadow rays ``local`` casts at h: one per light in front of the surface (UInt32)."""
-        n = self.t.m.UInt32(0)
+        n = self.types.m.UInt32(0)
         for pos, _ in self.lights:
-            n += self.t.m.UInt32(active & (dr.dot(h.n, pos - h.p) > 0))
+            n += self.types.m.UInt32(active & (dr.dot(h.n, pos - h.p) > 0))
         return n
 
     @staticmethod
@@ -225,9 +225,9 @@ class Shader:
     # -- the ray list (the paper's) ---------------------------------------------------------------
     def secondary(self, d, h: Hit):
         """The one secondary ray of the ray list at h: (direction, weight, mirror); weight 0: none."""
-        m = self.t.m
-        nd = self.t.Vec3(d)
-        w = self.t.Float(0)
+        m = self.types.m
+        nd = self.types.Vec3(d)
+        w = self.types.Float(0)
         mirror = m.Bool(False)
         if self.features["reflection"]:
             mirror = h.mat.kr > 0
@@ -277,12 +277,12 @@ class Shader:
         nearby points into one octant (``_next_pass``). Contributions are added to each pixel in
         the order of the one-kernel form, so the image is the same bit for bit.
         """
-        V, F, U = self.t.Vec3, self.t.Float, self.t.m.UInt32
+        V, F, U = self.types.Vec3, self.types.Float, self.types.m.UInt32
         n = dr.width(o)
         radiance = dr.zeros(V, n)
         lane = dr.arange(U, n)
         weight = dr.full(F, 1.0, n)
-        real = self.t.m.Bool(True)
+        real = self.types.m.Bool(True)
         for depth in range(self.max_depth + 1 if self.bounces else 1):
             hit, th, tri, u, v = self.traverser.closest(o, d, 0.0, dr.inf, real)
             h = self.surface(tri, u, v, d, hit)
@@ -306,7 +306,7 @@ class Shader:
 
     @dr.syntax
     def _trace_in_one_kernel(self, o, d, active=True, count=False):
-        t, m = self.t, self.t.m
+        t, m = self.types, self.types.m
         V, F = t.Vec3, t.Float
         radiance = V(0)
         weight = F(1)
@@ -350,7 +350,7 @@ class Shader:
         A wavefront: level k holds every ray of depth k with its pixel and weight. count: optional
         dict accumulating rays per kind on the host.
         """
-        V, F, U = self.t.Vec3, self.t.Float, self.t.m.UInt32
+        V, F, U = self.types.Vec3, self.types.Float, self.types.m.UInt32
         n = dr.width(o)
         image = dr.zeros(V, n)
         pixel = dr.arange(U, n)
