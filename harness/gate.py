@@ -110,7 +110,10 @@ BOUNCE = Setting(
     ))
 # Any other size or sampling (python -m harness validate's default 256 px): the figures measured
 # there (results/validation-summary/: llvm.amd-epyc-2c.csv, cuda.h100.csv, cuda.h200.csv, 256 px)
-# reach SSIM 0.998938 and PSNR 41.72 dB (stress_thin, gpu-ii, CUDA), hits 99.99 %.
+# reach SSIM 0.998938 and PSNR 41.72 dB (stress_thin, gpu-ii, CUDA), hits 99.99 %; with the
+# reference reading the file (python -m harness validate --backend llvm --width 256 --variant
+# gpu-ii --variant fp16, 2-core Intel Xeon) gpu-ii >= 43.27 dB and fp16 against its rounded scene
+# >= 45.06 dB, SSIM >= 0.999309 (stress_thin both), hits >= 99.994 %.
 ANY = Setting("any", None, None, Thresholds(ssim=0.998, psnr_srgb=40.0, off_pixels=0.002, hit_agreement=0.999))
 
 SETTINGS = {s.name: s for s in (CI, BOUNCE, ANY)}
