@@ -84,21 +84,14 @@ def frames(scene, variant, backend, protocol, formats) -> dict:
     """formats: name -> (storage, intersector) of the frames' variant."""
     from gridrt import Renderer
     from gridrt.variants import get
-    from harness.timing import time_interleaved
+    from harness.timing import frame_timed, time_interleaved
 
     base = get(variant)
     renderers = {(f, form): Renderer(scene, dataclasses.replace(base, name=f"{base.name}/{f}", storage=s, intersector=i),
                                      backend=backend, compact=compact)
                  for form, compact in FRAME_FORMS.items() for f, (s, i) in formats.items()}
     images = {}
-
-    def frame(key):
-        def run():
-            r = renderers[key]
-            images[key] = r.render()
-            return {"wall": r.stats["frame_seconds"], "kernel": r.stats["kernel_seconds"]}
-        return run
-    t = time_interleaved({key: frame(key) for key in renderers}, protocol)
+    t = time_interleaved({key: frame_timed(r, images, key) for key, r in renderers.items()}, protocol)
     return {form: {f: {"frame_s": t[(f, form)]["wall_s"]["median"],
                        "same": bool(np.array_equal(images[(f, form)], images[("gather", form)]))} for f in formats}
             for form in FRAME_FORMS}

@@ -20,7 +20,7 @@ the time taken); ``revision``, this tree's tracer against the ``gridrt`` package
 ``--against REV`` (default ``main``), imported beside it in the same process (a change's before and
 after, timed in turn).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
-and off, timed frame by frame in turn (``harness.measure.time_interleaved``), and the closest-hit
+and off, timed frame by frame in turn (``harness.timing.time_interleaved``), and the closest-hit
 rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
 Prints medians, the on/off ratios, and whether the two images and the two sets of hits are
 identical (they must be: no knob changes the answer).
@@ -144,7 +144,7 @@ def _misaligned(a: np.ndarray) -> np.ndarray:
 
 
 def frames(scene, variant, backend, protocol, name, structure="uniform"):
-    from harness.measure import time_interleaved
+    from harness.timing import frame_timed, time_interleaved
     rs = {}
     for on in (False, True):
         setting, kw = knob(name, on, backend)
@@ -153,14 +153,8 @@ def frames(scene, variant, backend, protocol, name, structure="uniform"):
             rs[on] = pkg.Renderer(same_scene(scene, pkg), variant, backend=backend, structure=structure, **kw)
             rs[on].render()  # traced (and frozen) with the knob set
     images = {}
-
-    def render(on):
-        def run():
-            with per_call(name, on, backend, frames=True):
-                images[on] = rs[on].render()
-            return {"wall": rs[on].stats["frame_seconds"], "kernel": rs[on].stats["kernel_seconds"]}
-        return run
-    t = time_interleaved({on: render(on) for on in rs}, protocol)
+    t = time_interleaved({on: frame_timed(r, images, on, lambda on=on: per_call(name, on, backend, frames=True))
+                          for on, r in rs.items()}, protocol)
     same = bool(np.array_equal(images[False], images[True]))
     return rs[True], {on: t[on]["wall_s"]["median"] for on in rs}, same
 

@@ -24,18 +24,12 @@ def bench(scene, variant, backend=None, frames=20, warmup=3, general=False):
     """(renderer, image, median frame s, median kernel s) of the specialised kernel, and with
     general=True the same for the all-effects one too, the two timed frame by frame in turn."""
     from gridrt import Renderer
-    from harness.timing import Protocol, time_interleaved
+    from harness.timing import Protocol, frame_timed, time_interleaved
     rs = {"special": Renderer(scene, variant, backend=backend)}
     if general:
         rs["general"] = Renderer(scene, variant, backend=backend, general=True)
     img = {}
-
-    def frame(name):
-        def run():
-            img[name] = rs[name].render()
-            return {"wall": rs[name].stats["frame_seconds"], "kernel": rs[name].stats["kernel_seconds"]}
-        return run
-    t = time_interleaved({name: frame(name) for name in rs}, Protocol(warmup, frames))
+    t = time_interleaved({name: frame_timed(r, img, name) for name, r in rs.items()}, Protocol(warmup, frames))
     return {name: (rs[name], img[name], t[name]["wall_s"]["median"], t[name]["kernel_s"]["median"]) for name in rs}
 
 

@@ -30,21 +30,14 @@ FORMS = {"one": (False, False), "compact": (True, False), "bin": (False, True), 
 
 def bench_scene(scene, variant, backend, protocol) -> dict:
     from gridrt import Renderer
-    from harness.timing import time_interleaved
+    from harness.timing import frame_timed, time_interleaved
 
     renderers = {}
     for name, (compact, bins) in FORMS.items():
         frozen = not (compact and bins and backend == "llvm")
         renderers[name] = Renderer(scene, variant, backend=backend, compact=compact, bin_rays=bins, freeze=frozen)
     images = {}
-
-    def frame(name):
-        def run():
-            r = renderers[name]
-            images[name] = r.render()
-            return {"wall": r.stats["frame_seconds"], "kernel": r.stats["kernel_seconds"]}
-        return run
-    t = time_interleaved({name: frame(name) for name in renderers}, protocol)
+    t = time_interleaved({name: frame_timed(r, images, name) for name, r in renderers.items()}, protocol)
     row = {"scene": scene.name, "size": [scene.camera.width, scene.camera.height],
            "rays": {k: int(v) for k, v in renderers["one"].count_rays().items()}}
     for name, r in renderers.items():

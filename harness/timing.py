@@ -8,6 +8,7 @@ each contender once per round, so that load from other processes hits them alike
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import statistics
 import time
@@ -104,6 +105,17 @@ def kernel_timed(fn: Callable[[], object]) -> Callable[[], dict]:
             hist = dr.kernel_history()
         kernel = sum(k.get("execution_time", 0.0) for k in hist) / 1000.0
         return {"wall": wall, "kernel": kernel if hist else None}
+    return timed
+
+
+def frame_timed(renderer, images: dict, key, setting: Callable[[], object] | None = None) -> Callable[[], dict]:
+    """A ``gridrt.Renderer``'s frames as a ``time_interleaved`` contender: {'wall', 'kernel'} from
+    the renderer's own ``stats`` (frame and kernel seconds); each frame's image goes to
+    ``images[key]``. setting: a context-manager factory entered around every frame."""
+    def timed():
+        with setting() if setting is not None else contextlib.nullcontext():
+            images[key] = renderer.render()
+        return {"wall": renderer.stats["frame_seconds"], "kernel": renderer.stats["kernel_seconds"]}
     return timed
 
 
