@@ -54,6 +54,24 @@ def _loader_kd_swapped():
     return mock.patch.object(sceneio, "parse_mtl", _swapped_kd(sceneio.parse_mtl))
 
 
+def _loader_normals_dropped():
+    from gridrt import sceneio
+    read = sceneio.read_mesh
+    return mock.patch.object(sceneio, "read_mesh", lambda path: dataclasses.replace(read(path), normals=None))
+
+
+def _loader_fov_horizontal():
+    import math
+
+    from gridrt import sceneio
+    camera = sceneio.Camera
+
+    def horizontal(width, height, fov=45.0, **kw):  # the file's vertical fov taken as the horizontal angle
+        vertical = 2 * math.degrees(math.atan(math.tan(math.radians(fov) / 2) * height / width))
+        return camera(width=width, height=height, fov=vertical, **kw)
+    return mock.patch.object(sceneio, "Camera", horizontal)
+
+
 def _no_specular():
     from gridrt.whitted import Shader
     features = Shader.compiled_features
@@ -94,8 +112,12 @@ def _dimmer_lights():
 
 
 DEFECTS = {d.name: d for d in (
+    Defect("loader_normals_dropped", "gridrt's mesh reader drops the vertex normals", ("Dist_I",),
+           _loader_normals_dropped),
     Defect("loader_kd_swapped", "gridrt's MTL reader swaps Kd's red and blue", ("Dist_I", "Alexandra"),
            _loader_kd_swapped),
+    Defect("loader_fov_horizontal", "gridrt's scene reader takes the vertical fov as the horizontal one",
+           ("Dist_I",), _loader_fov_horizontal),
     Defect("no_specular", "the shader leaves out the Phong specular term", ("Dist_I", "Alexandra"), _no_specular),
     Defect("phong_exponent_x2", "the material storage doubles every Phong exponent ns", ("Dist_I", "Alexandra"),
            _phong_exponent_doubled),
@@ -104,6 +126,9 @@ DEFECTS = {d.name: d for d in (
     Defect("dimmer_lights", "the shader's lights are 3% dimmer", ("Dist_I", "Alexandra"), _dimmer_lights),
 )}
 NAMES = tuple(DEFECTS)
+LOADER = tuple(n for n in NAMES if n.startswith("loader_"))
+"""The defects of gridrt's scene-file reading, which the reference (reading the file itself) does
+not share."""
 
 
 def render(path: str, setting, defect: Defect | None = None, variant: str = "cpu-ii", backend: str = "llvm"):
@@ -147,10 +172,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=flags.output_file, default=None, help="also write the table to this file")
     args = ap.parse_args(argv)
     variant = args.variant or ("cpu-ii" if args.backend == "llvm" else "gpu-ii")
+    width = max(len("correct"), *map(len, NAMES))
     info = platform_info()
     lines = [f"Defects injected into gridrt alone ({variant}, {args.backend}; {info.get('cpu', '')}): "
              "`python -m harness defects`", "",
-             f"{'setting':<8} {'scene':<12} {'render':<20} {'SSIM':>9} {'PSNR':>7} {'off px':>8} {'hits':>8}  gate"]
+             f"{'setting':<8} {'scene':<12} {'render':<{width}} {'SSIM':>9} {'PSNR':>7} {'off px':>8} {'hits':>8}  gate"]
     print("\n".join(lines), flush=True)
     wrong = 0
     for setting in (gate.CI, gate.BOUNCE):
@@ -162,7 +188,7 @@ def main(argv=None) -> int:
                 res = gate.check(img, ref, hits, aov, variant=variant, scene=name, setting=setting)
                 f = res.figures
                 wrong += res.passed != (defect is None)
-                line = (f"{setting.name:<8} {name:<12} {defect.name if defect else 'correct':<20} {f['ssim']:>9.6f} "
+                line = (f"{setting.name:<8} {name:<12} {defect.name if defect else 'correct':<{width}} {f['ssim']:>9.6f} "
                         f"{f['psnr_srgb']:>7.2f} {100 * f['off_pixels']:>7.3f}% {100 * f['hit_agreement']:>7.3f}%  "
                         f"{'PASS' if res.passed else 'FAIL'}")
                 lines.append(line)

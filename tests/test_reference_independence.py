@@ -7,10 +7,8 @@ Before, the reference rendered the Scene gridrt's loader made, so these passed t
 """
 from __future__ import annotations
 
-import dataclasses
 import functools
 import gc
-import math
 import os
 
 import numpy as np
@@ -18,39 +16,13 @@ import pytest
 
 import gridrt
 from gridrt import sceneio
-from harness import gate
+from harness import defects, gate
 from harness import mitsuba_ref as mr
 from harness.scenes import find_scene, size_at_width
 
 BACKEND = os.environ.get("GRIDRT_GATE_BACKEND", "llvm")
 PATH = find_scene("Dist_I")  # smooth vertex normals, coloured materials
 WIDTH = 96
-
-
-def _drop_normals(monkeypatch):
-    read = sceneio.read_mesh
-    monkeypatch.setattr(sceneio, "read_mesh", lambda path: dataclasses.replace(read(path), normals=None))
-
-
-def _swap_kd(monkeypatch):
-    parse = sceneio.parse_mtl
-
-    def swapped(path):
-        return {name: (dataclasses.replace(m, kd=m.kd[::-1].copy()), line) for name, (m, line) in parse(path).items()}
-    monkeypatch.setattr(sceneio, "parse_mtl", swapped)
-
-
-def _fov_horizontal(monkeypatch):
-    camera = sceneio.Camera
-
-    def horizontal(width, height, fov=45.0, **kw):  # the file's fov taken as the horizontal angle
-        vertical = 2 * math.degrees(math.atan(math.tan(math.radians(fov) / 2) * height / width))
-        return camera(width=width, height=height, fov=vertical, **kw)
-    monkeypatch.setattr(sceneio, "Camera", horizontal)
-
-
-DEFECTS = {"normals dropped": _drop_normals, "kd red and blue swapped": _swap_kd,
-           "fov read as horizontal": _fov_horizontal}
 
 
 def _reference():
@@ -81,11 +53,11 @@ def test_gate_passes_without_a_defect():
     assert result.passed, result.summary()
 
 
-@pytest.mark.parametrize("defect", list(DEFECTS))
-def test_a_gridrt_loader_defect_fails_the_gate_and_leaves_the_reference(defect, monkeypatch):
+@pytest.mark.parametrize("defect", defects.LOADER)
+def test_a_gridrt_loader_defect_fails_the_gate_and_leaves_the_reference(defect):
     ref, aov = clean_reference()
-    DEFECTS[defect](monkeypatch)
-    img, hits = _gridrt()
+    with defects.DEFECTS[defect].inject():
+        img, hits = _gridrt()
     assert not np.array_equal(img, ref)  # the defect reached gridrt
     again, aov_again = _reference()
     assert np.array_equal(again, ref) and np.array_equal(aov_again["tri"], aov["tri"])
