@@ -25,7 +25,8 @@ Contract (what a query, or a traversal built on this one, may rely on):
 - Loop state: ``Walk`` (search, cell, tnext), the range (k, end) being visited, the visitor's
   state and the ``Work``; every other value is a per-ray constant of ``Entry``.
 - Primitives for other walks (e.g. an outer DDA over coarse cells): ``enter``, ``advance`` (leave
-  a cell, or an empty block by its reach), ``reach``, ``cell_index``, ``owns``.
+  a cell, or an empty block by its reach), ``reach``, ``cell_index``, ``owns``; the two loop shapes
+  of ``walk`` are ``CellWalk``'s, for any structure of cells that gives its step as three hooks.
 """
 from __future__ import annotations
 
@@ -122,7 +123,76 @@ class Work:
         return Work(m.UInt32(0), m.UInt32(0), m.UInt32(0))
 
 
-class GridDDA:
+class CellWalk:
+    """The two loop shapes of a walk over cells, written once for every cell structure (``GridDDA``,
+    ``gridrt.twotraverse.TwoLevelDDA``): ``walk`` per the module's contract, in terms of three
+    hooks of the structure:
+
+    - ``_begin(entry) -> (walk, k, end)``: the walk state in the first cell and its reference range;
+    - ``_next(entry, walk, visitor, state, k, end) -> (walk, k, end)``: leave the cell whose range
+      was (k, end) when entered (an empty cell's (reach, 0) record included), stopping the lanes
+      that left, passed t_end or the visitor's horizon, and the next cell's range;
+    - ``_where(walk)``: the cell value a visitor's ownership test receives.
+    """
+
+    def walk(self, entry, visitor, state, per_iteration: int | None = None, work: Work | None = None,
+             label: str = "dda"):
+        """Visit every reference of every cell the ray crosses (the module's contract): returns
+        (state, work)."""
+        if per_iteration is None:
+            return self._walk_cells(entry, visitor, state, work, label)
+        return self._walk_fused(entry, visitor, state, int(per_iteration), work, label)
+
+    def _visit(self, visitor, state, walk, k, work):
+        """Reference k of the walk's cell to the visitor, which may stop lanes: (state, k + 1)."""
+        state, go_on = visitor.visit(state, k, self._where(walk), walk.search)
+        if go_on is not None:
+            walk.search &= go_on
+        if work is not None:
+            work.tested += 1
+        return state, k + 1
+
+    @dr.syntax
+    def _walk_fused(self, entry, visitor, state, per_iteration: int, work, label):
+        """One loop whose every iteration visits the next reference (or the next
+        ``per_iteration``) of the current cell, if any is left, and then steps to the next cell if
+        none is: lanes of a SIMD packet or a warp stay busy although their cells hold different
+        numbers of triangles (nested loops would idle them until the fullest cell of the packet is
+        done), and leaving a cell costs no iteration of its own."""
+        walk, k, end = self._begin(entry)
+        # The loop state is the walk, the cell's range, the query's state and the work; the
+        # per-ray constants (entry) and the Python objects stay out of it (fewer values to trace).
+        while dr.hint(walk.search, label=label, exclude=[self, entry, visitor, per_iteration]):
+            if work is not None:
+                work.iterations += 1
+            for _ in range(per_iteration):
+                if dr.hint(walk.search & (k < end), exclude=[self, visitor]):
+                    state, k = self._visit(visitor, state, walk, k, work)
+            if dr.hint(walk.search & (k >= end), exclude=[self, entry, visitor]):
+                walk, k, end = self._next(entry, walk, visitor, state, k, end)
+                if work is not None:
+                    work.stepped += 1
+        return state, work
+
+    @dr.syntax
+    def _walk_cells(self, entry, visitor, state, work, label):
+        """An outer loop over the cells and an inner one over each cell's references (``Work``
+        counts the iterations of both)."""
+        walk, k, end = self._begin(entry)
+        while dr.hint(walk.search, label=label, exclude=[self, entry, visitor]):
+            start = k
+            while dr.hint(walk.search & (k < end), label=label + "-cell", exclude=[self, visitor]):
+                state, k = self._visit(visitor, state, walk, k, work)
+                if work is not None:
+                    work.iterations += 1
+            walk, k, end = self._next(entry, walk, visitor, state, start, end)
+            if work is not None:
+                work.stepped += 1
+                work.iterations += 1
+        return state, work
+
+
+class GridDDA(CellWalk):
     """The walk over one grid's cells (see the module's contract).
 
     constants: GridConstants; storage: a ``gridrt.layout`` storage (its ``cell`` records and kernel
@@ -281,64 +351,17 @@ class GridDDA:
                 own &= dr.clip(c, 0, consts.res[a] - 1) == cell[a]
         return own
 
-    # -- the walk -------------------------------------------------------------------------------
-    def walk(self, entry: Entry, visitor, state, per_iteration: int | None = None, work: Work | None = None,
-             label: str = "dda"):
-        """Visit every reference of every cell the ray crosses (the module's contract): returns
-        (state, work)."""
-        if per_iteration is None:
-            return self._walk_cells(entry, visitor, state, work, label)
-        return self._walk_fused(entry, visitor, state, int(per_iteration), work, label)
+    # -- the walk's hooks (``CellWalk``) ---------------------------------------------------------
+    def _begin(self, entry: Entry):
+        """The walk in the entry cell and that cell's reference range (k, end)."""
+        walk = Walk(entry.search, entry.cell, entry.tnext)
+        return walk, *self.cell_range(walk.cell, walk.search)
+
+    def _next(self, entry: Entry, walk: Walk, visitor, state, k, end):
+        """``_leave`` the cell whose range (when entered) was (k, end), and the next cell's range."""
+        walk = self._leave(entry, walk, visitor, state, k, end)
+        return walk, *self.cell_range(walk.cell, walk.search)
 
     @staticmethod
-    def _visit(visitor, state, walk: Walk, k, work):
-        """Reference k of the walk's cell to the visitor, which may stop lanes: (state, k + 1)."""
-        state, go_on = visitor.visit(state, k, walk.cell, walk.search)
-        if go_on is not None:
-            walk.search &= go_on
-        if work is not None:
-            work.tested += 1
-        return state, k + 1
-
-    @dr.syntax
-    def _walk_fused(self, entry: Entry, visitor, state, per_iteration: int, work, label):
-        """One loop whose every iteration visits the next reference (or the next
-        ``per_iteration``) of the current cell, if any is left, and then steps to the next cell if
-        none is: lanes of a SIMD packet or a warp stay busy although their cells hold different
-        numbers of triangles (nested loops would idle them until the fullest cell of the packet is
-        done), and leaving a cell costs no iteration of its own."""
-        walk = Walk(entry.search, entry.cell, entry.tnext)
-        k, end = self.cell_range(walk.cell, walk.search)
-        # The loop state is the walk, the cell's range, the query's state and the work; the
-        # per-ray constants (entry) and the Python objects stay out of it (fewer values to trace).
-        while dr.hint(walk.search, label=label, exclude=[self, entry, visitor, per_iteration]):
-            if work is not None:
-                work.iterations += 1
-            for _ in range(per_iteration):
-                if dr.hint(walk.search & (k < end), exclude=[self, visitor]):
-                    state, k = self._visit(visitor, state, walk, k, work)
-            if dr.hint(walk.search & (k >= end), exclude=[self, entry, visitor]):
-                walk = self._leave(entry, walk, visitor, state, k, end)
-                k, end = self.cell_range(walk.cell, walk.search)
-                if work is not None:
-                    work.stepped += 1
-        return state, work
-
-    @dr.syntax
-    def _walk_cells(self, entry: Entry, visitor, state, work, label):
-        """An outer loop over the cells and an inner one over each cell's references (``Work``
-        counts the iterations of both)."""
-        m = self.types.m
-        walk = Walk(entry.search, entry.cell, entry.tnext)
-        while dr.hint(walk.search, label=label, exclude=[self, entry, visitor]):
-            start, end = self.cell_range(walk.cell, walk.search)
-            k = m.UInt32(start)
-            while dr.hint(walk.search & (k < end), label=label + "-cell", exclude=[self, visitor]):
-                state, k = self._visit(visitor, state, walk, k, work)
-                if work is not None:
-                    work.iterations += 1
-            walk = self._leave(entry, walk, visitor, state, start, end)
-            if work is not None:
-                work.stepped += 1
-                work.iterations += 1
-        return state, work
+    def _where(walk: Walk):
+        return walk.cell

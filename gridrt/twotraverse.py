@@ -2,7 +2,8 @@
 
 One walk over the top grid (``gridrt.dda.GridDDA``'s entry and stepping, empty top cells skipped
 by their reach), refined inside each non-empty top cell into a walk over its leaf grid, whose every
-reference is handed to the query's visitor (``gridrt.visitors``), as ``GridDDA.walk`` does.
+reference is handed to the query's visitor (``gridrt.visitors``) by ``gridrt.dda.CellWalk``'s loops,
+the grid's own: ``TwoLevelDDA`` gives them its step (``_begin``, ``_next``, ``_where``).
 
 The leaf walls are not set up anew from the ray: a top cell's leaf walls on an axis split the
 interval between its two walls into ``r`` equal parts, so the leaf DDA's next wall on each axis is
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from .dda import Entry, GridConstants, GridDDA
+from .dda import CellWalk, Entry, GridConstants, GridDDA
 from .traverse import Traverser
 from .twolevel import TwoLevelGrid
 
@@ -79,7 +80,7 @@ class TwoLevelWalk:
         return Where(self.cell, self.lres, self.lcell)
 
 
-class TwoLevelDDA:
+class TwoLevelDDA(CellWalk):
     """The walk over a two-level grid's leaf cells, with ``GridDDA``'s contract (``enter``, ``walk``,
     ``owns``). constants: the top grid's GridConstants; storage: a ``gridrt.layout`` storage over
     the leaf cells; top: ``TopCells``; skip_empty: skip empty top cells and empty leaf cells by their
@@ -101,7 +102,7 @@ class TwoLevelDDA:
         gfrac = self.types.Vec3(*[F(g[a] - F64(entry.cell[a])) for a in range(3)])
         return TwoLevelEntry(entry, gfrac, dr.select(entry.step != 0, dr.rcp(entry.tdelta), 0))
 
-    def _start(self, entry: TwoLevelEntry):
+    def _begin(self, entry: TwoLevelEntry):
         """The walk and the (k, end) of its first leaf cell: the top cell of entry, entered at 0."""
         m, V = self.types.m, self.types.Vec3
         top = entry.top
@@ -203,7 +204,7 @@ class TwoLevelDDA:
         w, full = self._enter(w, entry, t_exit, top_step & inside)
         return dr.select(top_step, t_exit, t_leaf), ~top_step | inside, w, full
 
-    def _leave(self, entry: TwoLevelEntry, w: TwoLevelWalk, visitor, state, k, end):
+    def _next(self, entry: TwoLevelEntry, w: TwoLevelWalk, visitor, state, k, end):
         """(w, k, end): ``w`` stepped on, the lanes that left the grid, passed t_end or the visitor's
         horizon stopped, and the new leaf cell's record."""
         t_exit, inside, w, k, end = self._move(entry, w, k, end)
@@ -234,57 +235,10 @@ class TwoLevelDDA:
                 own &= (top == where.cell[a]) & (leaf == where.lcell[a])
         return own
 
-    # -- the walk -------------------------------------------------------------------------------
-    def walk(self, entry: TwoLevelEntry, visitor, state, per_iteration: int | None = None, work=None,
-             label: str = "two-level"):
-        """Visit every reference of every leaf cell the ray crosses (``GridDDA.walk``'s contract,
-        ``where`` a ``Where``): returns (state, work)."""
-        if per_iteration is None:
-            return self._walk_cells(entry, visitor, state, work, label)
-        return self._walk_fused(entry, visitor, state, int(per_iteration), work, label)
-
-    @dr.syntax
-    def _walk_fused(self, entry: TwoLevelEntry, visitor, state, per_iteration: int, work, label):
-        """``GridDDA._walk_fused`` over the leaf cells: each iteration visits up to
-        ``per_iteration`` references of the current leaf cell, then steps once none is left."""
-        w, k, end = self._start(entry)
-        # the loop state: the walk, the cell's range, the query's state and the work (GridDDA's)
-        while dr.hint(w.search, label=label, exclude=[self, entry, visitor, per_iteration]):
-            if work is not None:
-                work.iterations += 1
-            for _ in range(per_iteration):
-                if dr.hint(w.search & (k < end), exclude=[self, visitor]):
-                    state, go_on = visitor.visit(state, k, w.where(), w.search)
-                    if go_on is not None:
-                        w.search &= go_on
-                    k += 1
-                    if work is not None:
-                        work.tested += 1
-            if dr.hint(w.search & (k >= end), exclude=[self, entry, visitor]):
-                w, k, end = self._leave(entry, w, visitor, state, k, end)
-                if work is not None:
-                    work.stepped += 1
-        return state, work
-
-    @dr.syntax
-    def _walk_cells(self, entry: TwoLevelEntry, visitor, state, work, label):
-        """An outer loop over the leaf cells and an inner one over each one's references."""
-        w, k, end = self._start(entry)
-        while dr.hint(w.search, label=label, exclude=[self, entry, visitor]):
-            start = k
-            while dr.hint(w.search & (k < end), label=label + "-cell", exclude=[self, visitor]):
-                state, go_on = visitor.visit(state, k, w.where(), w.search)
-                if go_on is not None:
-                    w.search &= go_on
-                k += 1
-                if work is not None:
-                    work.tested += 1
-                    work.iterations += 1
-            w, k, end = self._leave(entry, w, visitor, state, start, end)
-            if work is not None:
-                work.stepped += 1
-                work.iterations += 1
-        return state, work
+    # -- the walk's hooks (``gridrt.dda.CellWalk``) -------------------------------------------
+    @staticmethod
+    def _where(w: TwoLevelWalk) -> Where:
+        return w.where()
 
 
 class TwoLevelTraverser(Traverser):
