@@ -19,18 +19,10 @@ from gridrt.obj import read_obj
 from gridrt.sceneio import load_scene
 from harness import meshparts
 from harness.mtl import DEFAULT_MATERIAL, MtlMaterial, read_mtl
-from harness.scenes import SCENES, scene_paths
+from harness.scenes import SCENES
 
 mi = pytest.importorskip("mitsuba")
-
-PATHS = [p for p in scene_paths() if "million" not in p]  # stress_million: 1M triangles, slow to compare
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path, monkeypatch):
-    monkeypatch.setenv(meshparts.CACHE_ENV, str(tmp_path / "cache"))
-    if mi.variant() != "llvm_ad_rgb":
-        mi.set_variant("llvm_ad_rgb")
+from tests.mitsuba_files import PATHS, mesh_cache  # noqa: E402,F401  (mesh_cache: autouse)
 
 
 def _mitsuba_triangles(part):

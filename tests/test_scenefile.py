@@ -14,24 +14,15 @@ import pytest
 
 import gridrt  # noqa: F401  (before mitsuba)
 from gridrt.sceneio import load_scene
-from harness import meshparts
 from harness.scenefile import load_shapes, read_scene
-from harness.scenes import SCENES, scene_paths
+from harness.scenes import SCENES
 
 mi = pytest.importorskip("mitsuba")
-
-PATHS = [p for p in scene_paths() if "million" not in p]
-
-
-@pytest.fixture(autouse=True)
-def _setup(tmp_path, monkeypatch):
-    monkeypatch.setenv(meshparts.CACHE_ENV, str(tmp_path / "cache"))
-    if mi.variant() != "llvm_ad_rgb":
-        mi.set_variant("llvm_ad_rgb")
+from tests.mitsuba_files import PATHS, mesh_cache  # noqa: E402,F401  (mesh_cache: autouse)
 
 
 def _materials_per_triangle(sf):
-    """(N, 10) float32: ka, kd, ks, ns, reflectivity, opacity, ior of each scene triangle."""
+    """(N, 13) float32: ka, kd, ks, ns, reflectivity, opacity, ior of each scene triangle."""
     out = np.zeros((sf.num_triangles, 13), np.float32)
     for s in sf.shapes:
         m = s.material.as_arrays()
