@@ -28,9 +28,10 @@ instead, for a Dr.Jit whose replay of hardware textures fails (``tools/probe_tex
 tells)."""
 
 GRID_BUILDS = ("host", "device")
-"""Where the uniform grid is built: ``gridrt.grid.build_grid`` (numpy) or
-``gridrt.grid_device.build_grid_device`` (Dr.Jit, on the backend's device); both give the same
-``Grid``, array for array."""
+"""Where the structure is built: its numpy build (``Structure.build``) or its Dr.Jit build on the
+backend's device (``Structure.build_device``: ``gridrt.grid_device`` for the uniform grid,
+``gridrt.twolevel_device`` for the two-level grid; the kd-tree has none); both give the same
+arrays."""
 
 
 class Surfaces(Protocol):
@@ -118,9 +119,9 @@ def assemble(surfaces: Surfaces, backend: str, precision: str = "fp32", storage:
     build spec; opaque: make the structure's constants opaque device values (False: the traverser
     bakes them in as literals); skip_empty: see ``gridrt.traverse.Traverser``;
     tests_per_iteration: triangle tests per traversal loop iteration (None: the backend's
-    ``gridrt.traverse.TESTS_PER_ITERATION``); grid_build: one of ``GRID_BUILDS`` (uniform grid
-    only); grid_vertices: the (V,3) vertices to build the structure from, where they are not
-    ``surfaces.vertices`` (a caller's float64 soup); max_bytes: the build's memory budget.
+    ``gridrt.traverse.TESTS_PER_ITERATION``); grid_build: one of ``GRID_BUILDS``; grid_vertices:
+    the (V,3) vertices to build the structure from, where they are not ``surfaces.vertices`` (a
+    caller's float64 soup); max_bytes: the build's memory budget.
     Device work is evaluated and synchronised before returning.
     """
     _intersectors.get(intersector)

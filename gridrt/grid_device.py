@@ -165,10 +165,22 @@ def _mesh_bounds(ops: _Ops, c) -> tuple[np.ndarray, np.ndarray]:
     return _grid._padded_box(box[None, :3], box[None, 3:])
 
 
-def _triangle_cells(ops: _Ops, c, lo, size, res):
+@dataclass
+class _Candidates:
+    """Items whose candidate cells are tested (triangles of a grid, references of a leaf level),
+    all (N,): w[k][a] Float64 corner k, axis a, in the cell coordinates of the item's grid less
+    its first candidate cell; first, span: three UInt32 (span 0 where the box misses the grid);
+    single: Bool, keep the item's cells untested; count: UInt32, candidate cells."""
+    w: list
+    first: list
+    span: list
+    single: object
+    count: object
+
+
+def _triangle_cells(ops: _Ops, c, lo, size, res) -> _Candidates:
     """Per triangle: grid-coordinate corners relative to its first candidate cell, and its
-    candidate box. Returns w[k][a] Float64 (F,), first (3 UInt32), span (3 UInt32, 0 where the
-    box misses the grid), single (Bool: the box is one cell inside the grid) and count UInt32."""
+    candidate box (span 0 where the box misses the grid; single: the box is one cell inside it)."""
     m = ops.m
     lo_d = [ops.f64(x) for x in lo]
     size_d = [ops.f64(x) for x in size]
@@ -193,25 +205,36 @@ def _triangle_cells(ops: _Ops, c, lo, size, res):
         first.append(first_a)
         span.append(span_a)
         count *= span_a
-    return w, first, span, single, count
+    return _Candidates(w, first, span, single, count)
 
 
-def _decode(ops: _Ops, pair, tri, offsets, first, span, nx, ny):
-    """Cell of each pair: (cell UInt32, d three UInt32 offsets from the triangle's first cell).
+def _pair_owners(ops: _Ops, offsets, candidates: int):
+    """UInt32 (P,): the item (triangle, reference) of each of P = ``candidates`` pairs, where item
+    i's pairs start at ``offsets[i]`` (an exclusive prefix sum of the items' pair counts).
 
-    A triangle's candidates are numbered x fastest, so its cells come in ascending linear order."""
+    A 1 scattered at the start of every item but the first, then an inclusive prefix sum: the sum
+    at a pair is the number of items starting at or before it, less one. Items with no pairs share
+    the next one's start (or lie past the end), so scatter_add."""
     U32 = ops.m.UInt32
-    local = pair - dr.gather(U32, offsets, tri)
-    # every pair's triangle has spans >= 1, but masked-off SIMD lanes of the LLVM backend read 0,
+    starts = dr.zeros(U32, candidates)
+    first = dr.arange(U32, dr.width(offsets)) == 0
+    dr.scatter_add(starts, U32(1), offsets, (offsets < ops.u32(candidates)) & ~first)
+    return dr.prefix_reduce(dr.ReduceOp.Add, starts, exclusive=False)
+
+
+def _pair_offsets(ops: _Ops, pair, owner, offsets, span):
+    """Three UInt32: each pair's cell offsets from its item's first candidate cell.
+
+    An item's candidates are numbered x fastest, so its cells come in ascending linear order."""
+    U32 = ops.m.UInt32
+    local = pair - dr.gather(U32, offsets, owner)
+    # every pair's item has spans >= 1, but masked-off SIMD lanes of the LLVM backend read 0,
     # and an integer division by zero traps on the CPU
-    sx = dr.maximum(dr.gather(U32, span[0], tri), 1)
-    sy = dr.maximum(dr.gather(U32, span[1], tri), 1)
+    sx = dr.maximum(dr.gather(U32, span[0], owner), 1)
+    sy = dr.maximum(dr.gather(U32, span[1], owner), 1)
     di = local % sx
     rest = local // sx
-    dj, dk = rest % sy, rest // sy
-    f = [dr.gather(U32, first[a], tri) for a in range(3)]
-    cell = (f[0] + di) + nx * ((f[1] + dj) + ny * (f[2] + dk))
-    return cell, (di, dj, dk)
+    return di, rest % sy, rest // sy
 
 
 def _overlaps(ops: _Ops, w, d):
@@ -254,6 +277,72 @@ def _overlaps(ops: _Ops, w, d):
         for e in edges:  # u_m x e has components -e_q on axis p and e_p on axis q
             ok &= ~separated([-e[q], e[p]], (p, q))
     return ok
+
+
+def _count_pairs(ops: _Ops, items: _Candidates) -> tuple[object, int]:
+    """(offsets UInt32 (N,): exclusive prefix sum of the counts, candidates: their total, read back).
+    The total is summed in 64 bits: the uint32 offsets may overflow (the caller checks)."""
+    dr.eval(items.w, items.first, items.span, items.single, items.count)  # one kernel for the item pass
+    offsets = dr.prefix_sum(items.count)
+    return offsets, int(dr.sum(ops.m.UInt64(items.count))[0])
+
+
+def _kept_pairs(ops: _Ops, items: _Candidates, offsets, candidates: int):
+    """Steps 2-4 of the module docstring: the candidate pairs that overlap their cell.
+
+    Returns (kept UInt32 (K,) pair indices, ascending; owner UInt32 (K,) each one's item;
+    d three UInt32 (K,) its cell offsets from the item's first candidate cell)."""
+    m = ops.m
+    pair = dr.arange(m.UInt32, candidates)
+    owner = _pair_owners(ops, offsets, candidates)
+    d = _pair_offsets(ops, pair, owner, offsets, items.span)
+    # an item inside one cell needs no test
+    is_single = dr.gather(m.Bool, items.single, owner)
+    test = ~is_single
+    wp = [[dr.gather(m.Float64, items.w[k][a], owner, test) for a in range(3)] for k in range(3)]
+    kept = dr.compress(is_single | _overlaps(ops, wp, d))
+    del d, wp, is_single, test
+    owner_k = dr.gather(m.UInt32, owner, kept)
+    d_k = _pair_offsets(ops, kept, owner_k, offsets, items.span)
+    return kept, owner_k, d_k
+
+
+def _place(ops: _Ops, cell, value, cells: int, bits: int):
+    """Steps 5-6: CSR arrays of R (cell, value) pairs, ``cell`` and ``value`` UInt32 (R,), R > 0.
+
+    Returns (cell_start UInt32 (cells + 1,), index UInt32 (R,)): the values stably sorted by cell,
+    so each cell keeps the pairs' order. ``bits``: the radix sort's digit width."""
+    U32 = ops.m.UInt32
+    # cell_start: per-cell counts, exclusive prefix sum over cells + 1 (the last is R)
+    counts = dr.zeros(U32, cells + 1)
+    dr.scatter_add(counts, U32(1), cell)
+    cell_start = dr.prefix_sum(counts)
+    del counts
+    return cell_start, _stable_sort_by_key(ops, cell, value, max(cells - 1, 0).bit_length(), bits)
+
+
+def _to_host(backend: str, arrays) -> list[np.ndarray]:
+    """numpy uint32 copies of UInt32 device ``arrays``, in one transfer (one array, one copy)."""
+    U32 = _backend.array_module(backend).UInt32
+    sizes = [dr.width(a) for a in arrays]
+    packed = dr.empty(U32, max(sum(sizes), 1))
+    at = 0
+    for a, n in zip(arrays, sizes):
+        if n:
+            dr.scatter(packed, a, dr.arange(U32, at, at + n))
+        at += n
+    host = packed.numpy()
+    bounds = np.cumsum([0] + sizes)
+    return [np.ascontiguousarray(host[i:j], dtype=np.uint32) for i, j in zip(bounds[:-1], bounds[1:])]
+
+
+def _mesh_of(vertices, faces, backend) -> DeviceMesh:
+    """``vertices`` itself where it is a DeviceMesh (faces must be None), else their upload."""
+    if isinstance(vertices, DeviceMesh):
+        if faces is not None:
+            raise GridError("pass faces=None with a DeviceMesh: its faces are already on the device")
+        return vertices
+    return upload_mesh(vertices, faces, backend)
 
 
 def _radix_bits(nbits: int, refs: int, cells: int, num_triangles: int, candidates: int,
@@ -299,31 +388,27 @@ def _stable_sort_by_key(ops: _Ops, key, value, nbits: int, bits: int):
 
 
 def build_grid_device_arrays(vertices, faces=None, spec="auto", *, backend: str | None = None,
-                             max_bytes: int = 2**31, bounds=None,
-                             radix_bits: int = RADIX_BITS) -> DeviceGridArrays:
+                             max_bytes: int = 2**31, bounds=None, radix_bits: int = RADIX_BITS,
+                             over_budget=_grid._over_budget) -> DeviceGridArrays:
     """Build the grid of ``gridrt.grid.build_grid`` on the device; the CSR arrays stay there.
 
     vertices (V,3) float32/64 and faces (F,3) int (validated and uploaded), or a ``DeviceMesh``
     from ``upload_mesh`` with faces=None (nothing is uploaded). spec: see
     ``gridrt.grid.resolve_resolution``. backend: 'cuda' | 'llvm' | None (ignored for a DeviceMesh).
     max_bytes: the most device memory the build may use, estimated from the cell, triangle,
-    candidate and reference counts before the arrays they size are made (GridError when over).
-    bounds: optional (lo, hi) grid box, default the padded box of ``gridrt.grid.grid_bounds``.
-    radix_bits: the widest digit of the radix sort (``RADIX_BITS``); the grid is the same.
+    candidate and reference counts before the arrays they size are made; when over, the build
+    raises ``over_budget(res, cells, candidates, needed, max_bytes)`` (default: the GridError of
+    ``gridrt.grid``). bounds: optional (lo, hi) grid box, default the padded box of
+    ``gridrt.grid.grid_bounds``. radix_bits: the widest digit of the radix sort (``RADIX_BITS``);
+    the grid is the same.
 
     Returns ``DeviceGridArrays``; its arrays may still be queued: ``dr.eval`` them to run the build.
     The host reads back only sizes (see the module docstring).
     """
     radix_bits = _grid._positive_int(radix_bits, "radix_bits")
-    if isinstance(vertices, DeviceMesh):
-        if faces is not None:
-            raise GridError("pass faces=None with a DeviceMesh: its faces are already on the device")
-        mesh = vertices
-    else:
-        mesh = upload_mesh(vertices, faces, backend)
+    mesh = _mesh_of(vertices, faces, backend)
     ops = _Ops(mesh.backend)
-    m = ops.m
-    U32 = m.UInt32
+    U32 = ops.m.UInt32
     n_tri = mesh.num_triangles
 
     c = _corners(ops, mesh)
@@ -340,67 +425,38 @@ def build_grid_device_arrays(vertices, faces=None, spec="auto", *, backend: str 
                         "indices allow; choose a coarser grid")
     needed = _device_needed(cells, n_tri, 0, 0, 1)
     if needed > max_bytes:
-        raise _grid._over_budget(res, cells, 0, needed, max_bytes)
+        raise over_budget(res, cells, 0, needed, max_bytes)
     size = (hi - lo) / np.array(res, dtype=np.int64)
 
     # -- 1. per triangle: candidate box and count
-    w, first, span, single, count = _triangle_cells(ops, c, lo, size, res)
-    dr.eval(w, first, span, single, count)          # one kernel for the whole per-triangle pass
+    items = _triangle_cells(ops, c, lo, size, res)
     del c
-    offsets = dr.prefix_sum(count)
-    total = dr.sum(m.UInt64(count))                 # 64 bits: the uint32 offsets may overflow
-    candidates = int(total[0])
+    offsets, candidates = _count_pairs(ops, items)
     needed = _device_needed(cells, n_tri, candidates, 0, 1)
     if needed > max_bytes:
-        raise _grid._over_budget(res, cells, candidates, needed, max_bytes)
+        raise over_budget(res, cells, candidates, needed, max_bytes)
     if candidates > _UINT32_MAX:
         raise GridError(f"grid {'x'.join(map(str, res))} could hold up to {candidates:,} triangle "
                         "references, more than uint32 offsets allow; choose a coarser grid")
 
-    nx, ny = ops.u32(res[0]), ops.u32(res[1])
     refs = 0
     if candidates:
-        # -- 2. each pair's triangle: count the triangles starting at or before the pair
-        n_pairs = ops.u32(candidates)
-        starts = dr.zeros(U32, candidates)
-        # triangles with no candidates share the next one's start (or lie past the end): scatter_add
-        dr.scatter_add(starts, U32(1), offsets, offsets < n_pairs)
-        upto = dr.prefix_reduce(dr.ReduceOp.Add, starts, exclusive=False)
-        del starts
-        pair = dr.arange(U32, candidates)
-        tri = upto - 1
-
-        # -- 3. cell and overlap test per pair; a triangle inside one cell needs no test
-        cell, d = _decode(ops, pair, tri, offsets, first, span, nx, ny)
-        is_single = dr.gather(m.Bool, single, tri)
-        test = ~is_single
-        wp = [[dr.gather(m.Float64, w[k][a], tri, test) for a in range(3)] for k in range(3)]
-        keep = is_single | _overlaps(ops, wp, d)
-
-        # -- 4. keep the overlapping pairs, in pair order
-        kept = dr.compress(keep)
+        # -- 2.-4. the overlapping pairs, triangle-major, and their cells
+        kept, tri_k, d = _kept_pairs(ops, items, offsets, candidates)
         refs = dr.width(kept)
-        del keep, cell, d, wp, is_single, test
-
     if refs:
-        bits_needed = max(cells - 1, 0).bit_length()
-        bits = _radix_bits(bits_needed, refs, cells, n_tri, candidates, max_bytes, radix_bits)
+        bits = _radix_bits(max(cells - 1, 0).bit_length(), refs, cells, n_tri, candidates, max_bytes,
+                           radix_bits)
         if bits == 0:
-            needed = _device_needed(cells, n_tri, candidates, refs, 1)
-            raise _grid._over_budget(res, cells, candidates, needed, max_bytes)
-        tri_k = dr.gather(U32, upto, kept) - 1
-        cell_k, _ = _decode(ops, kept, tri_k, offsets, first, span, nx, ny)
+            raise over_budget(res, cells, candidates, _device_needed(cells, n_tri, candidates, refs, 1),
+                              max_bytes)
+        nx, ny = ops.u32(res[0]), ops.u32(res[1])
+        f = [dr.gather(U32, items.first[a], tri_k) + d[a] for a in range(3)]
+        cell_k = f[0] + nx * (f[1] + ny * f[2])
         dr.eval(tri_k, cell_k)
-        del upto, kept
-
-        # -- 5. cell_start: per-cell counts, exclusive prefix sum over cells + 1 (the last is R)
-        counts = dr.zeros(U32, cells + 1)
-        dr.scatter_add(counts, U32(1), cell_k)
-        cell_start = dr.prefix_sum(counts)
-        del counts
-
-        # -- 6. tri_index: the kept pairs stably sorted by cell
-        tri_index = _stable_sort_by_key(ops, cell_k, tri_k, bits_needed, bits)
+        del kept, d, f, items, offsets
+        # -- 5.-6. cell_start and tri_index
+        cell_start, tri_index = _place(ops, cell_k, tri_k, cells, bits)
     else:
         cell_start = dr.zeros(U32, cells + 1)
         tri_index = U32()
@@ -419,18 +475,9 @@ def build_grid_device(vertices, faces=None, spec="auto", *, backend: str | None 
     t_start = time.perf_counter()
     g = build_grid_device_arrays(vertices, faces, spec, backend=backend, max_bytes=max_bytes,
                                  bounds=bounds, radix_bits=radix_bits)
-    m = _backend.array_module(g.backend)
     cells = int(np.prod(np.array(g.res, dtype=np.int64)))
+    cell_start, tri_index = _to_host(g.backend, [g.cell_start, g.tri_index])
     refs = g.references
-    # one array, one copy: cell_start then tri_index
-    packed = dr.empty(m.UInt32, cells + 1 + refs)
-    dr.scatter(packed, g.cell_start, dr.arange(m.UInt32, cells + 1))
-    if refs:
-        dr.scatter(packed, g.tri_index, dr.arange(m.UInt32, cells + 1, cells + 1 + refs))
-    host = packed.numpy()
-    cell_start = np.ascontiguousarray(host[:cells + 1], dtype=np.uint32)
-    tri_index = np.ascontiguousarray(host[cells + 1:], dtype=np.uint32)
-
     per_cell = np.diff(cell_start)
     nonempty = int(np.count_nonzero(per_cell))
     stats = GridStats(

@@ -132,8 +132,8 @@ class HitQuery:
     ``gridrt.layout.STORAGES``; skip_empty: see ``Traverser``; freeze: replay a recorded kernel
     on calls with the same ray count, mode and options (False: trace every call); structure: a
     name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; 'auto' fits every one);
-    grid_build: where the uniform grid is built, one of ``gridrt.assembly.GRID_BUILDS`` (the same
-    grid either way); tests_per_iteration: triangle tests per traversal loop iteration (None: the
+    grid_build: where the structure is built, one of ``gridrt.assembly.GRID_BUILDS`` (the same
+    structure either way); tests_per_iteration: triangle tests per traversal loop iteration (None: the
     backend's ``gridrt.traverse.TESTS_PER_ITERATION``). Grid, storage and traverser come from
     ``gridrt.assembly.assemble``, as a ``Renderer``'s do.
     """

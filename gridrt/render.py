@@ -58,8 +58,8 @@ class Renderer:
     bin_rays: order each bounce's rays by origin cell and direction octant, in a wavefront (the
     same image; None: ``BIN_RAYS_BY_BACKEND``);
     structure: a name of ``gridrt.structures.NAMES`` (``grid`` is then its spec; the scene's grid is
-    the uniform grid's); grid_build: where the uniform grid is built, one of
-    ``gridrt.assembly.GRID_BUILDS`` (the same grid either way); tile_rows: rows of a strip of
+    the uniform grid's); grid_build: where the structure is built, one of
+    ``gridrt.assembly.GRID_BUILDS`` (the same structure either way); tile_rows: rows of a strip of
     primary rays (``TILE_ROWS``); tests_per_iteration: triangle tests per traversal loop iteration
     (None: the backend's ``gridrt.traverse.TESTS_PER_ITERATION``); llvm_block_size: lanes per task
     of Dr.Jit's LLVM thread pool while a frame runs (``gridrt.backend.LLVM_BLOCK_SIZE``; None:

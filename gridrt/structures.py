@@ -3,7 +3,7 @@
 | name | build | traversal |
 | --- | --- | --- |
 | uniform | ``gridrt.grid`` (the paper's uniform grid, numpy; ``gridrt.grid_device`` on the device) | 3D-DDA, ``gridrt.traverse`` |
-| two-level | ``gridrt.twolevel`` (a top grid whose cells hold grids at a per-cell density, numpy) | the top DDA refined into leaf DDAs, ``gridrt.twotraverse`` |
+| two-level | ``gridrt.twolevel`` (a top grid whose cells hold grids at a per-cell density, numpy; ``gridrt.twolevel_device`` on the device) | the top DDA refined into leaf DDAs, ``gridrt.twotraverse`` |
 | kdtree | ``gridrt.kdtree`` (binned SAH, level by level, numpy) | stack in local memory, ``gridrt.kdtraverse`` |
 
 A structure is one ``Structure`` entry: how to build it from a mesh, what its kernel constants
@@ -68,6 +68,11 @@ def _build_grid_device(vertices, faces, spec, max_bytes, backend):
     return build_grid_device(vertices, faces, spec, backend=backend, max_bytes=max_bytes)
 
 
+def _build_twolevel_device(vertices, faces, spec, max_bytes, backend):
+    from .twolevel_device import build_twolevel_device
+    return build_twolevel_device(vertices, faces, spec, backend=backend, max_bytes=max_bytes)
+
+
 STRUCTURES = {s.name: s for s in (
     Structure(
         "uniform",
@@ -86,7 +91,8 @@ STRUCTURES = {s.name: s for s in (
         opaque=GridConstants.opaque,   # the top grid's box and resolution
         device=TopCells.of,
         traverser=lambda storage, top, grid, types, opaque, isect, skip_empty, per_iteration: TwoLevelTraverser(
-            storage, top, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration)),
+            storage, top, GridConstants.of(grid, types, opaque), isect, skip_empty, per_iteration),
+        build_device=_build_twolevel_device),
     Structure(
         "kdtree",
         build=lambda v, f, spec, max_bytes: build_kdtree(v, f, spec, max_bytes=max_bytes),

@@ -50,6 +50,22 @@ class TwoLevelError(GridError):
     """A bad two-level spec, or a build over the memory budget (the message says how to fix it)."""
 
 
+def top_grid_over_budget(res, cells: int, candidates: int, needed: int, max_bytes: int) -> TwoLevelError:
+    """The error of a top grid (resolution res, cells, up to candidates references) that needs
+    more than max_bytes to build (here and in ``gridrt.twolevel_device``)."""
+    return TwoLevelError(f"two-level top grid {'x'.join(str(int(r)) for r in res)} ({cells:,} cells, up to "
+                         f"{candidates:,} references) needs about {needed:,} bytes to build, more than "
+                         f"max_bytes={max_bytes:,}; lower {{'top': lam}} or raise max_bytes")
+
+
+def leaf_level_over_budget(cells: int, top_cells: int, candidates: int, needed: int, max_bytes: int) -> TwoLevelError:
+    """The error of a leaf level (cells leaf cells in top_cells occupied top cells, up to
+    candidates references) that needs more than max_bytes to build."""
+    return TwoLevelError(f"two-level leaf level ({cells:,} cells in {top_cells:,} top cells, up to {candidates:,} "
+                         f"references) needs about {needed:,} bytes to build, more than max_bytes={max_bytes:,}; "
+                         "lower {'leaf': lam} or raise max_bytes")
+
+
 @dataclass
 class TwoLevelStats:
     """Summary of a built two-level grid, in the sense of ``GridStats``. ``bytes``: the top
@@ -177,9 +193,7 @@ def build_twolevel(vertices, faces, spec="auto", *, max_bytes=None) -> TwoLevelG
     plan = plan_grid(vertices, faces, {"density": p.top})
     needed = memory.grid_build_bytes(plan.cells, plan.candidates, plan.num_triangles)
     if needed > max_bytes:
-        raise TwoLevelError(f"two-level top grid {'x'.join(map(str, plan.res))} ({plan.cells:,} cells, up to "
-                            f"{plan.candidates:,} references) needs about {needed:,} bytes to build, more than "
-                            f"max_bytes={max_bytes:,}; lower {{'top': lam}} or raise max_bytes")
+        raise top_grid_over_budget(plan.res, plan.cells, plan.candidates, needed, max_bytes)
     del plan
     top = build_grid(vertices, faces, {"density": p.top}, max_bytes=max_bytes)
     lo, res, size = top.lo, top.res, top.cell_size
@@ -210,9 +224,7 @@ def build_twolevel(vertices, faces, spec="auto", *, max_bytes=None) -> TwoLevelG
     candidates = int(count.sum())
     needed = memory.grid_build_bytes(n_leaf, candidates, len(ref_tri)) + BYTES_PER_REF * len(ref_tri)
     if needed > max_bytes:
-        raise TwoLevelError(f"two-level leaf level ({n_leaf:,} cells in {int((counts > 0).sum()):,} top cells, up "
-                            f"to {candidates:,} references) needs about {needed:,} bytes to build, more than "
-                            f"max_bytes={max_bytes:,}; lower {{'leaf': lam}} or raise max_bytes")
+        raise leaf_level_over_budget(n_leaf, int((counts > 0).sum()), candidates, needed, max_bytes)
     if n_leaf > 2**32 - 2 or candidates > 2**32 - 1:
         raise TwoLevelError(f"two-level grid has {n_leaf:,} leaf cells and up to {candidates:,} references, more "
                             "than uint32 indices allow; lower {'leaf': lam}")

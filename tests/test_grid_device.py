@@ -5,7 +5,6 @@ Runs on the LLVM backend; GRIDRT_TEST_BACKEND=cuda runs the same tests on the GP
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
 import numpy as np
@@ -16,22 +15,12 @@ from gridrt.grid import GridError, build_grid
 from gridrt.grid_device import (DeviceMesh, build_grid_device, build_grid_device_arrays,
                                 upload_mesh)
 from gridrt.sceneio import read_obj
+from tests.device_builds import BACKEND, lattice_soup, needs_backend, soup
 
 import drjit as dr
 
-BACKEND = os.environ.get("GRIDRT_TEST_BACKEND", "llvm")
 BUNNY = Path(__file__).resolve().parents[1] / "scenes" / "meshes" / "stanford-bunny.obj.gz"
-
-
-def _usable(name: str) -> bool:
-    try:
-        gridrt.backend.resolve(name)
-        return True
-    except gridrt.BackendError:
-        return False
-
-
-pytestmark = pytest.mark.skipif(not _usable(BACKEND), reason=f"Dr.Jit backend {BACKEND!r} unavailable")
+pytestmark = needs_backend
 
 
 def assert_same_grid(vertices, faces, spec, **kw):
@@ -56,28 +45,6 @@ def assert_same_grid(vertices, faces, spec, **kw):
 def bunny():
     mesh = read_obj(BUNNY)
     return mesh.vertices, mesh.faces
-
-
-def soup(seed: int, n: int, scale: float):
-    """n random triangles in the unit cube, corners within ``scale`` of a random centre."""
-    rng = np.random.default_rng(seed)
-    centres = rng.random((n, 1, 3))
-    tris = centres + scale * (rng.random((n, 3, 3)) - 0.5)
-    return tris.reshape(-1, 3).astype(np.float32), np.arange(3 * n).reshape(-1, 3)
-
-
-def lattice_soup(seed: int, n: int, steps: int):
-    """Triangles with corners on a lattice of 1/steps: faces, edges and corners of cells at
-    resolution ``steps`` over the unit box, where the overlap decisions are ties. Includes
-    degenerate (repeated-corner and collinear) triangles."""
-    rng = np.random.default_rng(seed)
-    pts = rng.integers(0, steps + 1, size=(n, 3, 3)).astype(np.float64) / steps
-    flat = rng.random(n) < 0.3                      # axis-aligned: one coordinate shared
-    axis = rng.integers(0, 3, size=n)
-    pts[flat, :, axis[flat]] = pts[flat, :1, axis[flat]]
-    pts[0, 1] = pts[0, 0]                           # a repeated corner
-    pts[1, 2] = 2 * pts[1, 1] - pts[1, 0]           # collinear corners
-    return pts.reshape(-1, 3), np.arange(3 * n).reshape(-1, 3)
 
 
 # -- equality with the numpy build -------------------------------------------------------------------
