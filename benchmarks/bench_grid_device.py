@@ -1,12 +1,18 @@
-"""Device grid build (gridrt.grid_device) beside the numpy build: the Dragon at 92^3, the Bunny at 80^3.
+"""Device builds (Dr.Jit) of each structure beside its numpy build: the Dragon and the Bunny, the
+uniform grid at the paper's resolutions (92^3, 80^3), the two-level grid at 'auto'.
 
-Run: .venv/bin/python benchmarks/bench_grid_device.py [--backend cuda|llvm] [--repeat 20] [--profile]
+Run: .venv/bin/python benchmarks/bench_grid_device.py [--backend cuda|llvm] [--structure uniform two-level]
+     [--rounds 3] [--repeat 20] [--profile]
 
-The device time is that of ``build_grid_device_arrays`` on a mesh already on the device, through
-``dr.eval`` of both CSR arrays and ``dr.sync_thread``, after one warm-up build that compiles the
-kernels (they are cached from then on). Each device build is checked against the numpy build
-once. --profile prints, for one build, the kernels Dr.Jit launched and their device time.
-Figures only, no asserts beyond that check.
+The device time is that of the structure's ``*_device_arrays`` build on a mesh already on the
+device, through ``dr.eval`` of its arrays and ``dr.sync_thread``, after one warm-up build that
+compiles the kernels (they are cached from then on). The numpy time is its host build from the
+mesh arrays. The contenders are interleaved: each of ``--rounds`` rounds runs one numpy build,
+then ``--repeat / --rounds`` device builds. Each device build is checked against the numpy build
+once (every stored array equal). Besides the times: the stored MiB and references (the stats of
+``Grid.stats``' sense). --profile prints, for one device build, the kernels Dr.Jit launched and
+their device time. Figures only, no asserts beyond that check. A structure without a device build
+(the kd-tree: see README, *Acceleration structures*) is not listed.
 """
 from __future__ import annotations
 
@@ -14,7 +20,9 @@ import argparse
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -24,6 +32,8 @@ from gridrt import backend as gbackend  # noqa: E402
 from gridrt.grid import build_grid  # noqa: E402
 from gridrt.grid_device import build_grid_device, build_grid_device_arrays, upload_mesh  # noqa: E402
 from gridrt.sceneio import read_obj  # noqa: E402
+from gridrt.twolevel import build_twolevel  # noqa: E402
+from gridrt.twolevel_device import build_twolevel_device, build_twolevel_device_arrays  # noqa: E402
 
 import drjit as dr  # noqa: E402
 
@@ -31,25 +41,52 @@ MESHES = Path(__file__).resolve().parents[1] / "scenes" / "meshes"
 CASES = (("Dragon", "dragon.obj.gz", 92), ("Bunny", "stanford-bunny.obj.gz", 80))
 
 
+@dataclass(frozen=True)
+class Contender:
+    """One structure's two builds: ``host(v, f, spec)`` and ``device(mesh, spec)`` (the built
+    object with numpy arrays), ``arrays(mesh, spec)`` (device arrays, the timed call), the device
+    arrays to evaluate of its result, the stored arrays to compare, and its spec per case."""
+    host: Callable
+    device: Callable
+    arrays: Callable
+    outputs: Callable
+    stored: tuple
+    spec: Callable
+
+
+CONTENDERS = {
+    "uniform": Contender(
+        host=build_grid, device=lambda mesh, spec: build_grid_device(mesh, None, spec),
+        arrays=lambda mesh, spec: build_grid_device_arrays(mesh, None, spec),
+        outputs=lambda g: (g.cell_start, g.tri_index),
+        stored=("lo", "hi", "res", "cell_start", "tri_index"), spec=lambda paper_n: paper_n),
+    "two-level": Contender(
+        host=build_twolevel, device=lambda mesh, spec: build_twolevel_device(mesh, None, spec),
+        arrays=lambda mesh, spec: build_twolevel_device_arrays(mesh, None, spec),
+        outputs=lambda g: (g.top0, g.top1, g.cell_start, g.tri_index),
+        stored=("lo", "hi", "res", "top", "leaf_res", "cell_start", "tri_index"), spec=lambda paper_n: "auto"),
+}
+
+
 def _median_ms(times: list[float]) -> str:
     return f"median {1e3 * statistics.median(times):.2f} ms (min {1e3 * min(times):.2f}, max {1e3 * max(times):.2f})"
 
 
-def device_build(mesh, spec):
+def device_build(c: Contender, mesh, spec):
     """One timed build: queue it, run it, wait for the device."""
-    g = build_grid_device_arrays(mesh, None, spec)
-    dr.eval(g.cell_start, g.tri_index)
+    g = c.arrays(mesh, spec)
+    dr.eval(*c.outputs(g))
     dr.sync_thread()
     return g
 
 
-def profile(mesh, spec) -> None:
+def profile(c: Contender, mesh, spec) -> None:
     """Kernels of one build with their device times, from Dr.Jit's kernel history."""
     dr.sync_thread()
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.kernel_history_clear()
     t0 = time.perf_counter()
-    device_build(mesh, spec)
+    device_build(c, mesh, spec)
     wall = time.perf_counter() - t0
     hist = dr.kernel_history()
     dr.set_flag(dr.JitFlag.KernelHistory, False)
@@ -69,40 +106,44 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backend", choices=("cuda", "llvm"), default=None,
                     help="default: $GRIDRT_BACKEND, else cuda when there is a GPU")
-    ap.add_argument("--repeat", type=int, default=20, help="timed device builds per case")
-    ap.add_argument("--numpy-repeat", type=int, default=3, help="timed numpy builds per case")
-    ap.add_argument("--profile", action="store_true", help="print the kernels of one build")
+    ap.add_argument("--structure", nargs="+", choices=tuple(CONTENDERS), default=list(CONTENDERS))
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of one numpy build and its device builds")
+    ap.add_argument("--repeat", type=int, default=20, help="timed device builds per case, over all rounds")
+    ap.add_argument("--profile", action="store_true", help="print the kernels of one device build")
     args = ap.parse_args()
     backend = gbackend.resolve(args.backend)
     print(f"backend {backend}: {gbackend.device_name(backend)}; drjit {dr.__version__}")
+    per_round = max(1, args.repeat // args.rounds)
 
-    for name, file, spec in CASES:
+    for name, file, paper_n in CASES:
         obj = read_obj(MESHES / file)
         v, f = obj.vertices, obj.faces
-        times = []
-        for _ in range(args.numpy_repeat):
-            t0 = time.perf_counter()
-            ref = build_grid(v, f, spec)
-            times.append(time.perf_counter() - t0)
-        np_line = _median_ms(times)
-
         mesh = upload_mesh(v, f, backend)
-        g = build_grid_device(mesh, None, spec)          # warm-up: compiles the kernels
-        same = (np.array_equal(g.cell_start, ref.cell_start) and np.array_equal(g.tri_index, ref.tri_index)
-                and tuple(g.res) == tuple(ref.res))
-        times = []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            dg = device_build(mesh, spec)
-            times.append(time.perf_counter() - t0)
-        s = ref.stats
-        print(f"{name}: {len(f):,} triangles, grid {'x'.join(map(str, s.resolution))}, "
-              f"{dg.candidates:,} candidate pairs, {s.references:,} references")
-        print(f"    numpy build:  {np_line} of {args.numpy_repeat}")
-        print(f"    device build: {_median_ms(times)} of {args.repeat}; "
-              f"identical to numpy: {'yes' if same else 'NO'}")
-        if args.profile:
-            profile(mesh, spec)
+        print(f"{name}: {len(f):,} triangles")
+        for sname in args.structure:
+            c = CONTENDERS[sname]
+            spec = c.spec(paper_n)
+            ref = c.host(v, f, spec)
+            got = c.device(mesh, spec)                  # warm-up: compiles the kernels
+            same = all(np.array_equal(getattr(got, k), getattr(ref, k)) for k in c.stored)
+            host_t, dev_t = [], []
+            for _ in range(args.rounds):
+                t0 = time.perf_counter()
+                c.host(v, f, spec)
+                host_t.append(time.perf_counter() - t0)
+                for _ in range(per_round):
+                    t0 = time.perf_counter()
+                    g = device_build(c, mesh, spec)
+                    dev_t.append(time.perf_counter() - t0)
+            s = ref.stats
+            ratio = statistics.median(host_t) / statistics.median(dev_t)
+            print(f"  {sname} {'x'.join(map(str, s.resolution))}: {s.references:,} references, "
+                  f"{g.candidates:,} candidate pairs, {s.bytes / 2**20:.1f} MiB stored")
+            print(f"    numpy build:  {_median_ms(host_t)} of {len(host_t)}")
+            print(f"    device build: {_median_ms(dev_t)} of {len(dev_t)}; {ratio:.1f}x the numpy build's "
+                  f"speed; identical to numpy: {'yes' if same else 'NO'}")
+            if args.profile:
+                profile(c, mesh, spec)
 
 
 if __name__ == "__main__":
