@@ -1,8 +1,8 @@
 """Device builds (Dr.Jit) of each structure beside its numpy build: the Dragon and the Bunny, the
-uniform grid at the paper's resolutions (92^3, 80^3), the two-level grid at 'auto'.
+uniform grid at the paper's resolutions (92^3, 80^3), the two-level grid and the kd-tree at 'auto'.
 
-Run: .venv/bin/python benchmarks/bench_grid_device.py [--backend cuda|llvm] [--structure uniform two-level]
-     [--rounds 3] [--repeat 20] [--profile]
+Run: .venv/bin/python benchmarks/bench_grid_device.py [--backend cuda|llvm]
+     [--structure uniform two-level kdtree] [--rounds 3] [--repeat 20] [--profile]
 
 The device time is that of the structure's ``*_device_arrays`` build on a mesh already on the
 device, through ``dr.eval`` of its arrays and ``dr.sync_thread``, after one warm-up build that
@@ -11,8 +11,7 @@ mesh arrays. The contenders are interleaved: each of ``--rounds`` rounds runs on
 then ``--repeat / --rounds`` device builds. Each device build is checked against the numpy build
 once (every stored array equal). Besides the times: the stored MiB and references (the stats of
 ``Grid.stats``' sense). --profile prints, for one device build, the kernels Dr.Jit launched and
-their device time. Figures only, no asserts beyond that check. A structure without a device build
-(the kd-tree: see README, *Acceleration structures*) is not listed.
+their device time. Figures only, no asserts beyond that check.
 """
 from __future__ import annotations
 
@@ -31,6 +30,8 @@ import gridrt  # noqa: E402,F401  (before drjit: sets up the LLVM backend)
 from gridrt import backend as gbackend  # noqa: E402
 from gridrt.grid import build_grid  # noqa: E402
 from gridrt.grid_device import build_grid_device, build_grid_device_arrays, upload_mesh  # noqa: E402
+from gridrt.kdtree import build_kdtree  # noqa: E402
+from gridrt.kdtree_device import build_kdtree_device, build_kdtree_device_arrays  # noqa: E402
 from gridrt.sceneio import read_obj  # noqa: E402
 from gridrt.twolevel import build_twolevel  # noqa: E402
 from gridrt.twolevel_device import build_twolevel_device, build_twolevel_device_arrays  # noqa: E402
@@ -45,13 +46,15 @@ CASES = (("Dragon", "dragon.obj.gz", 92), ("Bunny", "stanford-bunny.obj.gz", 80)
 class Contender:
     """One structure's two builds: ``host(v, f, spec)`` and ``device(mesh, spec)`` (the built
     object with numpy arrays), ``arrays(mesh, spec)`` (device arrays, the timed call), the device
-    arrays to evaluate of its result, the stored arrays to compare, and its spec per case."""
+    arrays to evaluate of its result, the stored arrays to compare, its spec per case (from the
+    paper's grid size) and what its stats say of its shape."""
     host: Callable
     device: Callable
     arrays: Callable
     outputs: Callable
     stored: tuple
     spec: Callable
+    shape: Callable = lambda stats: "x".join(map(str, stats.resolution))
 
 
 CONTENDERS = {
@@ -65,6 +68,12 @@ CONTENDERS = {
         arrays=lambda mesh, spec: build_twolevel_device_arrays(mesh, None, spec),
         outputs=lambda g: (g.top0, g.top1, g.cell_start, g.tri_index),
         stored=("lo", "hi", "res", "top", "leaf_res", "cell_start", "tri_index"), spec=lambda paper_n: "auto"),
+    "kdtree": Contender(
+        host=build_kdtree, device=lambda mesh, spec: build_kdtree_device(mesh, None, spec),
+        arrays=lambda mesh, spec: build_kdtree_device_arrays(mesh, None, spec),
+        outputs=lambda g: (g.node0, g.node1, g.cell_start, g.tri_index),
+        stored=("lo", "hi", "nodes", "cell_start", "tri_index", "depth"), spec=lambda paper_n: "auto",
+        shape=lambda stats: f"depth {stats.depth}, {stats.nodes:,} nodes"),
 }
 
 
@@ -137,8 +146,7 @@ def main() -> None:
                     dev_t.append(time.perf_counter() - t0)
             s = ref.stats
             ratio = statistics.median(host_t) / statistics.median(dev_t)
-            print(f"  {sname} {'x'.join(map(str, s.resolution))}: {s.references:,} references, "
-                  f"{g.candidates:,} candidate pairs, {s.bytes / 2**20:.1f} MiB stored")
+            print(f"  {sname} {c.shape(s)}: {s.references:,} references, {s.bytes / 2**20:.1f} MiB stored")
             print(f"    numpy build:  {_median_ms(host_t)} of {len(host_t)}")
             print(f"    device build: {_median_ms(dev_t)} of {len(dev_t)}; {ratio:.1f}x the numpy build's "
                   f"speed; identical to numpy: {'yes' if same else 'NO'}")

@@ -30,8 +30,8 @@ tells)."""
 GRID_BUILDS = ("host", "device")
 """Where the structure is built: its numpy build (``Structure.build``) or its Dr.Jit build on the
 backend's device (``Structure.build_device``: ``gridrt.grid_device`` for the uniform grid,
-``gridrt.twolevel_device`` for the two-level grid; the kd-tree has none); both give the same
-arrays."""
+``gridrt.twolevel_device``, ``gridrt.kdtree_device``; a ``Structure`` may have none); both give
+the same arrays."""
 
 
 class Surfaces(Protocol):

@@ -321,17 +321,22 @@ def _place(ops: _Ops, cell, value, cells: int, bits: int):
     return cell_start, _stable_sort_by_key(ops, cell, value, max(cells - 1, 0).bit_length(), bits)
 
 
-def _to_host(backend: str, arrays) -> list[np.ndarray]:
-    """numpy uint32 copies of UInt32 device ``arrays``, in one transfer (one array, one copy)."""
-    U32 = _backend.array_module(backend).UInt32
+def _concat(array_type, arrays):
+    """The device ``arrays`` (of ``array_type``) one after another in one new array."""
     sizes = [dr.width(a) for a in arrays]
-    packed = dr.empty(U32, max(sum(sizes), 1))
+    out = dr.empty(array_type, max(sum(sizes), 1))
     at = 0
     for a, n in zip(arrays, sizes):
         if n:
-            dr.scatter(packed, a, dr.arange(U32, at, at + n))
+            dr.scatter(out, a, dr.arange(dr.uint32_array_t(array_type), at, at + n))
         at += n
-    host = packed.numpy()
+    return out if sum(sizes) else array_type()
+
+
+def _to_host(backend: str, arrays) -> list[np.ndarray]:
+    """numpy uint32 copies of UInt32 device ``arrays``, in one transfer (one array, one copy)."""
+    sizes = [dr.width(a) for a in arrays]
+    host = _concat(_backend.array_module(backend).UInt32, arrays).numpy()
     bounds = np.cumsum([0] + sizes)
     return [np.ascontiguousarray(host[i:j], dtype=np.uint32) for i, j in zip(bounds[:-1], bounds[1:])]
 

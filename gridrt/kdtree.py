@@ -181,6 +181,14 @@ def _memory(refs: int, nodes: int) -> int:
     return _BYTES_PER_REF * refs + 8 * nodes * BINS * 6
 
 
+def level_over_budget(depth: int, nodes: int, refs: int, needed: int, max_bytes: int) -> KdTreeError:
+    """The error of a level (depth, nodes, triangle references) that needs more than max_bytes to
+    build (here and in ``gridrt.kdtree_device``)."""
+    return KdTreeError(f"kd-tree level {depth} ({nodes:,} nodes, {refs:,} triangle references) needs about "
+                       f"{needed:,} bytes to build, more than max_bytes={max_bytes:,}; lower {{'max_depth': d}} "
+                       "or raise max_bytes")
+
+
 def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
     """Build the kd-tree of a triangle mesh.
 
@@ -209,9 +217,7 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
         n = len(node_lo)
         needed = _memory(len(ref_tri), n)
         if needed > max_bytes:
-            raise KdTreeError(f"kd-tree level {depth} ({n:,} nodes, {len(ref_tri):,} triangle references) needs "
-                              f"about {needed:,} bytes to build, more than max_bytes={max_bytes:,}; lower "
-                              "{'max_depth': d} or raise max_bytes")
+            raise level_over_budget(depth, n, len(ref_tri), needed, max_bytes)
         cmin = np.maximum(bmin[ref_tri], node_lo[ref_node])
         cmax = np.minimum(bmax[ref_tri], node_hi[ref_node])
         count = np.bincount(ref_node, minlength=n)

@@ -4,7 +4,7 @@
 | --- | --- | --- |
 | uniform | ``gridrt.grid`` (the paper's uniform grid, numpy; ``gridrt.grid_device`` on the device) | 3D-DDA, ``gridrt.traverse`` |
 | two-level | ``gridrt.twolevel`` (a top grid whose cells hold grids at a per-cell density, numpy; ``gridrt.twolevel_device`` on the device) | the top DDA refined into leaf DDAs, ``gridrt.twotraverse`` |
-| kdtree | ``gridrt.kdtree`` (binned SAH, level by level, numpy) | stack in local memory, ``gridrt.kdtraverse`` |
+| kdtree | ``gridrt.kdtree`` (binned SAH, level by level, numpy; ``gridrt.kdtree_device`` on the device) | stack in local memory, ``gridrt.kdtraverse`` |
 
 A structure is one ``Structure`` entry: how to build it from a mesh, what its kernel constants
 and its own device arrays are, and how to make its ``Traversal`` over a device storage
@@ -73,6 +73,11 @@ def _build_twolevel_device(vertices, faces, spec, max_bytes, backend):
     return build_twolevel_device(vertices, faces, spec, backend=backend, max_bytes=max_bytes)
 
 
+def _build_kdtree_device(vertices, faces, spec, max_bytes, backend):
+    from .kdtree_device import build_kdtree_device
+    return build_kdtree_device(vertices, faces, spec, backend=backend, max_bytes=max_bytes)
+
+
 STRUCTURES = {s.name: s for s in (
     Structure(
         "uniform",
@@ -101,7 +106,8 @@ STRUCTURES = {s.name: s for s in (
         opaque=KdConstants.opaque,
         device=KdNodes.of,
         traverser=lambda storage, nodes, tree, types, opaque, isect, skip_empty, per_iteration: KdTraverser(
-            storage, nodes, KdConstants.of(tree, types, opaque), isect, per_iteration)),
+            storage, nodes, KdConstants.of(tree, types, opaque), isect, per_iteration),
+        build_device=_build_kdtree_device),
 )}
 NAMES = tuple(STRUCTURES)
 

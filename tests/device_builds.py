@@ -2,6 +2,7 @@
 them on the GPU), and triangle soups, random and on a lattice of cell boundaries."""
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -21,6 +22,20 @@ def _usable(name: str) -> bool:
 
 
 needs_backend = pytest.mark.skipif(not _usable(BACKEND), reason=f"Dr.Jit backend {BACKEND!r} unavailable")
+
+
+def assert_same_build(host, device, arrays, vertices, faces, spec, **kw):
+    """``device(vertices, faces, spec, backend=BACKEND, **kw)`` equals ``host(vertices, faces,
+    spec)`` exactly: every attribute named in ``arrays`` (dtype, shape, values) and the stats but
+    their build time. Returns both."""
+    ref = host(vertices, faces, spec)
+    got = device(vertices, faces, spec, backend=BACKEND, **kw)
+    for name in arrays:
+        a, b = np.asarray(getattr(got, name)), np.asarray(getattr(ref, name))
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert dataclasses.replace(got.stats, build_seconds=0.0) == dataclasses.replace(ref.stats, build_seconds=0.0)
+    return ref, got
 
 
 def soup(seed: int, n: int, scale: float):

@@ -2,11 +2,13 @@
 parameters (LLVM backend)."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import gridrt
-from gridrt import HitQuery, Renderer
+from gridrt import HitQuery, Renderer, structures
 from gridrt.assembly import TriangleSoup, assemble
 from harness.rays import random_rays, random_soup
 
@@ -75,8 +77,9 @@ def test_bad_knobs_are_named(scene, kw, word):
 
 def test_a_structure_without_a_device_build_says_so():
     v, f = random_soup(20, seed=7)
-    with pytest.raises(ValueError, match="kdtree.*no device build"):
-        assemble(TriangleSoup(v, f), "llvm", structure="kdtree", grid_build="device")
+    host_only = dataclasses.replace(structures.get("kdtree"), name="host-only kdtree", build_device=None)
+    with pytest.raises(ValueError, match="'host-only kdtree' has no device build"):
+        assemble(TriangleSoup(v, f), "llvm", structure=host_only, grid_build="device")
 
 
 def test_literal_constants_leave_nothing_opaque():

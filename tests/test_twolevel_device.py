@@ -5,7 +5,6 @@ Runs on the LLVM backend; GRIDRT_TEST_BACKEND=cuda runs the same tests on the GP
 """
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ from gridrt.sceneio import load_scene, read_obj
 from gridrt.twolevel import TwoLevelError, build_twolevel
 from gridrt.twolevel_device import build_twolevel_device, build_twolevel_device_arrays
 from harness.rays import random_rays, random_soup
-from tests.device_builds import BACKEND, lattice_soup, needs_backend, soup
+from tests.device_builds import BACKEND, assert_same_build, lattice_soup, needs_backend, soup
 
 import drjit as dr
 
@@ -31,14 +30,7 @@ ARRAYS = ("lo", "hi", "res", "top", "leaf_res", "cell_start", "tri_index")
 
 def assert_same_twolevel(vertices, faces, spec="auto", **kw):
     """The device two-level grid equals the numpy one exactly; returns both."""
-    ref = build_twolevel(vertices, faces, spec)
-    got = build_twolevel_device(vertices, faces, spec, backend=BACKEND, **kw)
-    for name in ARRAYS:
-        a, b = getattr(got, name), getattr(ref, name)
-        assert a.dtype == b.dtype and a.shape == b.shape, name
-        np.testing.assert_array_equal(a, b, err_msg=name)
-    assert dataclasses.replace(got.stats, build_seconds=0.0) == dataclasses.replace(ref.stats, build_seconds=0.0)
-    return ref, got
+    return assert_same_build(build_twolevel, build_twolevel_device, ARRAYS, vertices, faces, spec, **kw)
 
 
 @pytest.fixture(scope="module")

@@ -75,9 +75,9 @@ step backends 60 python3 -m harness backends save --backend cuda --out "$work/ba
 # and at 160 px spp 2, and every variant against Mitsuba's stock direct / path on the ground-truth copies
 step defects 60 python3 -m harness defects --backend cuda --out "$work/gate-defects.cuda.txt"
 step groundtruth 60 python3 -m harness groundtruth --backend cuda --out "$work/groundtruth"
-# device builds (Dr.Jit) of the uniform and the two-level grid beside their numpy builds, interleaved,
-# on the Dragon and the Bunny; each device build checked array for array against numpy ("identical")
-step grid_device 60 python3 benchmarks/bench_grid_device.py --backend cuda
+# device builds (Dr.Jit) of the uniform grid, the two-level grid and the kd-tree beside their numpy
+# builds, interleaved, on the Dragon and the Bunny; each checked array for array against numpy ("identical")
+step grid_device 90 python3 benchmarks/bench_grid_device.py --backend cuda
 # a small ablation in-process, through `--cluster local` (one worker per card), in-process again:
 # same keys and images, fps within the serial runs' noise (needs dask and distributed in .whl)
 step cluster 150 python3 tools/cluster_check.py --backend cuda --out "$work/cluster" --json "$work/cluster.json"
