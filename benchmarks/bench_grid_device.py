@@ -142,7 +142,7 @@ def main() -> None:
                 host_t.append(time.perf_counter() - t0)
                 for _ in range(per_round):
                     t0 = time.perf_counter()
-                    g = device_build(c, mesh, spec)
+                    device_build(c, mesh, spec)
                     dev_t.append(time.perf_counter() - t0)
             s = ref.stats
             ratio = statistics.median(host_t) / statistics.median(dev_t)

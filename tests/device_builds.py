@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import gridrt
+from gridrt.sceneio import read_obj
 
 BACKEND = os.environ.get("GRIDRT_TEST_BACKEND", "llvm")
 
@@ -22,6 +24,13 @@ def _usable(name: str) -> bool:
 
 
 needs_backend = pytest.mark.skipif(not _usable(BACKEND), reason=f"Dr.Jit backend {BACKEND!r} unavailable")
+
+
+@pytest.fixture(scope="module")
+def bunny():
+    """The Stanford Bunny: vertices (V, 3) float32, faces (F, 3)."""
+    mesh = read_obj(Path(__file__).resolve().parents[1] / "scenes" / "meshes" / "stanford-bunny.obj.gz")
+    return mesh.vertices, mesh.faces
 
 
 def assert_same_build(host, device, arrays, vertices, faces, spec, **kw):

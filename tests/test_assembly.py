@@ -28,13 +28,17 @@ def test_device_grid_build_renders_the_host_image(scene):
     assert np.array_equal(device.render(), host.render())
 
 
-def test_device_grid_build_gives_the_host_hits():
+@pytest.mark.parametrize("structure, spec", [("uniform", 12), ("two-level", "auto"), ("kdtree", "auto")])
+def test_device_build_gives_the_host_hits(structure, spec):
     v, f = random_soup(300, seed=3)
     o, d = random_rays((v, f), 2000, seed=4)
-    host = HitQuery((v, f), "moller", grid=12, backend="llvm").run(o, d)
-    device = HitQuery((v, f), "moller", grid=12, backend="llvm", grid_build="device").run(o, d)
+    host = HitQuery((v, f), "moller", grid=spec, backend="llvm", structure=structure)
+    device = HitQuery((v, f), "moller", grid=spec, backend="llvm", structure=structure, grid_build="device")
+    np.testing.assert_array_equal(device.assembly.built.tri_index, host.assembly.built.tri_index)
+    a, b = host.run(o, d), device.run(o, d)
+    assert a.hit.any()
     for k in ("hit", "t", "tri", "u", "v"):
-        assert np.array_equal(getattr(device, k), getattr(host, k)), k
+        assert np.array_equal(getattr(b, k), getattr(a, k)), k
 
 
 def test_a_triangle_soup_builds_no_scene(monkeypatch):

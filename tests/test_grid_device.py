@@ -5,21 +5,19 @@ Runs on the LLVM backend; GRIDRT_TEST_BACKEND=cuda runs the same tests on the GP
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import gridrt  # noqa: F401  (before drjit)
+from gridrt import structures
 from gridrt.grid import GridError, build_grid
 from gridrt.grid_device import (DeviceMesh, build_grid_device, build_grid_device_arrays,
                                 upload_mesh)
-from gridrt.sceneio import read_obj
-from tests.device_builds import BACKEND, lattice_soup, needs_backend, soup
+from tests.device_builds import BACKEND, bunny, lattice_soup, needs_backend, soup  # noqa: F401 (bunny: a fixture)
 
 import drjit as dr
 
-BUNNY = Path(__file__).resolve().parents[1] / "scenes" / "meshes" / "stanford-bunny.obj.gz"
 pytestmark = needs_backend
 
 
@@ -41,10 +39,6 @@ def assert_same_grid(vertices, faces, spec, **kw):
 
 # -- meshes ------------------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def bunny():
-    mesh = read_obj(BUNNY)
-    return mesh.vertices, mesh.faces
 
 
 # -- equality with the numpy build -------------------------------------------------------------------
@@ -135,9 +129,11 @@ def test_device_mesh_takes_no_faces(bunny):
     (np.zeros((4, 3)), np.array([[0, 1, 4]]), "face indices"),
     (np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0.0]]), np.array([[0, 1, 2]]), "finite"),
 ])
-def test_bad_mesh(vertices, faces, message):
+@pytest.mark.parametrize("structure", structures.NAMES)
+def test_bad_mesh(vertices, faces, message, structure):
+    """Every structure's device build checks the mesh as the numpy builds do."""
     with pytest.raises(GridError, match=message):
-        build_grid_device(vertices, faces, 4, backend=BACKEND)
+        structures.get(structure).build_device(vertices, faces, "auto", 2**31, BACKEND)
 
 
 def test_unused_non_finite_vertex_is_fine():

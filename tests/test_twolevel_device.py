@@ -11,14 +11,12 @@ import numpy as np
 import pytest
 
 import gridrt  # noqa: F401  (before drjit)
-from gridrt import HitQuery
-from gridrt.grid import GridError
 from gridrt.grid_device import upload_mesh
-from gridrt.sceneio import load_scene, read_obj
+from gridrt.sceneio import load_scene
 from gridrt.twolevel import TwoLevelError, build_twolevel
 from gridrt.twolevel_device import build_twolevel_device, build_twolevel_device_arrays
-from harness.rays import random_rays, random_soup
-from tests.device_builds import BACKEND, assert_same_build, lattice_soup, needs_backend, soup
+from harness.rays import random_soup
+from tests.device_builds import BACKEND, assert_same_build, bunny, lattice_soup, needs_backend, soup  # noqa: F401 (bunny: a fixture)
 
 import drjit as dr
 
@@ -31,12 +29,6 @@ ARRAYS = ("lo", "hi", "res", "top", "leaf_res", "cell_start", "tri_index")
 def assert_same_twolevel(vertices, faces, spec="auto", **kw):
     """The device two-level grid equals the numpy one exactly; returns both."""
     return assert_same_build(build_twolevel, build_twolevel_device, ARRAYS, vertices, faces, spec, **kw)
-
-
-@pytest.fixture(scope="module")
-def bunny():
-    mesh = read_obj(ROOT / "scenes" / "meshes" / "stanford-bunny.obj.gz")
-    return mesh.vertices, mesh.faces
 
 
 # -- equality with the numpy build -------------------------------------------------------------------
@@ -105,20 +97,6 @@ def test_arrays_path_stays_on_the_device(bunny):
     np.testing.assert_array_equal(again.cell_start, build_twolevel(*bunny, {"leaf": 1.0}).cell_start)
 
 
-# -- through the assembly ----------------------------------------------------------------------------
-
-def test_device_build_gives_the_host_hits():
-    v, f = random_soup(300, seed=3)
-    o, d = random_rays((v, f), 2000, seed=4)
-    host = HitQuery((v, f), "moller", backend="llvm", structure="two-level")
-    device = HitQuery((v, f), "moller", backend="llvm", structure="two-level", grid_build="device")
-    np.testing.assert_array_equal(device.assembly.built.tri_index, host.assembly.built.tri_index)
-    a, b = host.run(o, d), device.run(o, d)
-    assert a.hit.any()
-    for k in ("hit", "t", "tri", "u", "v"):
-        assert np.array_equal(getattr(b, k), getattr(a, k)), k
-
-
 # -- budget and errors -------------------------------------------------------------------------------
 
 def test_budget_names_the_level(bunny):
@@ -140,14 +118,3 @@ def test_budget_names_the_level(bunny):
 def test_bad_spec(bunny, spec, message):
     with pytest.raises(TwoLevelError, match=message):
         build_twolevel_device(*bunny, spec, backend=BACKEND)
-
-
-@pytest.mark.parametrize("vertices, faces, message", [
-    (np.zeros((4, 2)), np.zeros((1, 3), int), "vertices must be"),
-    (np.zeros((4, 3)), np.zeros((0, 3), int), "no triangles"),
-    (np.zeros((4, 3)), np.array([[0, 1, 4]]), "face indices"),
-    (np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0.0]]), np.array([[0, 1, 2]]), "finite"),
-])
-def test_bad_mesh(vertices, faces, message):
-    with pytest.raises(GridError, match=message):
-        build_twolevel_device(vertices, faces, backend=BACKEND)
