@@ -212,9 +212,9 @@ def _pair_owners(ops: _Ops, offsets, candidates: int):
     """UInt32 (P,): the item (triangle, reference) of each of P = ``candidates`` pairs, where item
     i's pairs start at ``offsets[i]`` (an exclusive prefix sum of the items' pair counts).
 
-    A 1 scattered at the start of every item but the first, then an inclusive prefix sum: the sum
-    at a pair is the number of items starting at or before it, less one. Items with no pairs share
-    the next one's start (or lie past the end), so scatter_add."""
+    A 1 scattered at the start of every item but the first, then an inclusive prefix sum: at a
+    pair it counts the later items that start at or before it, which is its item's index. Items
+    with no pairs share the next one's start (or lie past the end), so scatter_add."""
     U32 = ops.m.UInt32
     starts = dr.zeros(U32, candidates)
     first = dr.arange(U32, dr.width(offsets)) == 0
