@@ -58,7 +58,17 @@ def _signal_during(monkeypatch, obj, name, signum):
     monkeypatch.setattr(obj, name, fire)
 
 
-def test_ctrl_c_while_rendering_is_one_line_and_status_130(tmp_path, capsys, monkeypatch):
+@pytest.fixture
+def sigint_as_in_a_terminal():
+    """SIGINT's disposition as a foreground process meets it (Python's KeyboardInterrupt), put
+    back afterwards: a background job of a non-interactive shell inherits SIG_IGN instead, and
+    the test must not depend on how pytest was started."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_ctrl_c_while_rendering_is_one_line_and_status_130(tmp_path, capsys, monkeypatch, sigint_as_in_a_terminal):
     import gridrt.render
     _signal_during(monkeypatch, gridrt.render.Renderer, "render", signal.SIGINT)
     assert cli(["render", SCENE, "-o", str(tmp_path / "x.png"), *SMALL]) == 130
