@@ -51,10 +51,11 @@ its uint32 result) and the stacked (C, 2) records; measured on an 800x800x60 gri
 
 LANE_BYTES = {"list": 24, "tree": 128, "query": 28}
 """Live device bytes per ray lane: a ray-list frame (one path per lane: ray, weight, radiance),
-a ray-tree frame (every level's rays with pixel and weight, both children; measured on
-tree_glass, the deepest tree shipped), a query (its rays and closest-hit record). Fitted on
-frames of up to 4M rays (list: 12-30 bytes a lane) and rounded up, so that frames a hundred
-times larger, which cannot be measured on a shared machine, stay under the estimate."""
+a ray-tree frame (a level's rays, hits and weights, and every level's own terms and links to its
+children; measured on tree_glass, the deepest tree shipped), a query (its rays and closest-hit
+record). Fitted on frames of up to 4M rays (list: 12-30 bytes a lane) and rounded up, so that
+frames a hundred times larger, which cannot be measured on a shared machine, stay under the
+estimate."""
 
 KERNEL_BYTES = {"list": 64 * 2**20, "tree": 96 * 2**20, "query": 64 * 2**20}
 """Host bytes of compiling and launching the kernels (LLVM's JIT, Dr.Jit's own state), whatever

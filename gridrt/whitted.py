@@ -9,11 +9,11 @@ Two ray trees: ``trace_list`` (the paper's: one secondary ray per hit, a symboli
 bounces inside one kernel; or, with ``compact`` or ``bin_rays``, a wavefront that keeps SIMD
 packets full or orders each bounce's rays by origin and direction, see ``Shader._trace_wavefront``)
 and ``trace_tree`` (both rays followed, as a wavefront: each level's rays are compacted with
-``dr.compress`` and shaded in one pass, results scattered to pixels).
+``dr.compress`` and shaded in one pass, their radiance summed bottom-up, child into parent).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import drjit as dr
 import numpy as np
@@ -347,47 +347,93 @@ class Shader:
     def trace_tree(self, o, d, count=None):
         """Radiance (Vec3, one per input ray) following reflection *and* refraction at every hit.
 
-        A wavefront: level k holds every ray of depth k with its pixel and weight. count: optional
-        dict accumulating rays per kind on the host.
+        A wavefront: level k holds every ray of depth k with its weight, traced and shaded once.
+        A ray's radiance is its own contribution plus its children's, summed bottom-up by
+        gathers (``_Level``): every pixel's sum has one order, so the image is the same bit for
+        bit on any number of threads. (A scatter_add of each level into the pixels would add in
+        the order the threads reach them: Dr.Jit 1.5's LLVM backend expands a target of up to
+        1M entries into per-thread copies summed at the end, ReduceMode.Expand, and adds larger
+        ones atomically.) count: optional dict accumulating rays per kind on the host.
         """
-        V, F, U = self.types.Vec3, self.types.Float, self.types.m.UInt32
         n = dr.width(o)
-        image = dr.zeros(V, n)
-        pixel = dr.arange(U, n)
-        weight = dr.full(F, 1.0, n)
+        weight = dr.full(self.types.Float, 1.0, n)
         kinds = {"primary": n}
-        for level in range(self.max_depth + 1):
-            if dr.width(pixel) == 0:
-                break
+        levels = []
+        for depth in range(self.max_depth + 1):
             hit, th, tri, u, v = self.traverser.closest(o, d, 0.0, dr.inf, True)
+            # One traversal a level; the surface (a few gathers) is recomputed where it is read
+            # rather than kept: a Hit is 26 values a ray.
+            dr.eval(hit, tri, u, v)
             h = self.surface(tri, u, v, d, hit)
-            kinds["shadow"] = kinds.get("shadow", 0) + int(dr.sum(self.shadow_rays(h, hit))[0])
-            contrib = dr.select(hit, self.local(h, d, hit), self.background) * weight
-            dr.scatter_add(image, contrib, pixel)
-            if level == self.max_depth or not self.bounces:
-                break
-            children = []
-            if self.features["reflection"]:
-                children.append(("reflection", hit & (h.mat.kr > 0), self.reflect(d, h.n), h.mat.kr))
-            if self.features["refraction"]:
-                children.append(("refraction", hit & (h.mat.opacity < 1), self.refract(d, h), 1.0 - h.mat.opacity))
+            level = _Level(dr.select(hit, self.local(h, d, hit), self.background) * weight)
+            levels.append(level)
+            shadows = self.shadow_rays(h, hit)
+            children = self._tree_children() if depth < self.max_depth and self.bounces else []
+            masks = [hit & has(h) for _, has, _ in children]
+            dr.eval(level.own, shadows, masks)  # one kernel for the shading and which rays have children
+            kinds["shadow"] = kinds.get("shadow", 0) + int(dr.sum(shadows)[0])
             parts = []
-            for kind, mask, nd, w in children:
+            for (kind, _, ray), mask in zip(children, masks):
                 idx = dr.compress(mask)
                 kinds[kind] = kinds.get(kind, 0) + dr.width(idx)
                 if dr.width(idx) == 0:
                     continue
+                level.link(idx, sum(dr.width(p[1]) for p in parts))
                 g = lambda x: dr.gather(type(x), x, idx)
-                ndg = g(nd)
-                parts.append((g(pixel), _offset.origin(g(h.p), g(h.ng), g(h.mag), ndg), ndg, g(weight) * g(w)))
+                dg = g(d)
+                hg = self.surface(g(tri), g(u), g(v), dg, True)
+                nd, w = ray(dg, hg)
+                parts.append((self.offset(hg, nd), nd, g(weight) * w))
             if not parts:
                 break
-            pixel, o, d, weight = (_concat([p[i] for p in parts]) for i in range(4))
-            dr.eval(pixel, o, d, weight)
+            o, d, weight = (_concat([p[i] for p in parts]) for i in range(3))
+            dr.eval(o, d, weight, level.children)
         if count is not None:
             for k, c in kinds.items():
                 count[k] = count.get(k, 0) + c
-        return image
+        radiance = None
+        for level in reversed(levels):
+            radiance = level.radiance(radiance)
+        return radiance
+
+    def _tree_children(self):
+        """The secondary rays the ray tree follows at a hit h, by kind, in the order their
+        radiance is added: (kind, has(h) -> Bool, ray(d, h) -> (direction, weight))."""
+        out = []
+        if self.features["reflection"]:
+            out.append(("reflection", lambda h: h.mat.kr > 0, lambda d, h: (self.reflect(d, h.n), h.mat.kr)))
+        if self.features["refraction"]:
+            out.append(("refraction", lambda h: h.mat.opacity < 1,
+                        lambda d, h: (self.refract(d, h), 1.0 - h.mat.opacity)))
+        return out
+
+
+NO_CHILD = 0xFFFFFFFF
+"""A ray's child of one kind where it has none (``_Level.children``)."""
+
+
+@dataclass
+class _Level:
+    """One level of the ray tree: ``own`` (Vec3 per ray: its weighted contribution) and, per
+    kind of child traced, ``children``: each ray's child in the next level (UInt32 per ray,
+    ``NO_CHILD`` where it has none of that kind)."""
+    own: object
+    children: list = field(default_factory=list)
+
+    def link(self, idx, offset: int):
+        """The next level's rays offset, offset + 1, ... are children of this level's rays idx."""
+        U = type(idx)
+        child = dr.full(U, NO_CHILD, dr.width(self.own))
+        dr.scatter(child, dr.arange(U, dr.width(idx)) + offset, idx)  # idx: distinct lanes
+        self.children.append(child)
+
+    def radiance(self, below):
+        """Radiance of this level's rays: own plus, in kind order, each child's (``below``: the
+        next level's radiance, None for the last level)."""
+        out = self.own
+        for child in self.children:
+            out = out + dr.gather(type(out), below, child, child != NO_CHILD)
+        return out
 
 
 def _compress(mask):
