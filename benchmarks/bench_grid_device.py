@@ -66,8 +66,9 @@ CONTENDERS = {
     "two-level": Contender(
         host=build_twolevel, device=lambda mesh, spec: build_twolevel_device(mesh, None, spec),
         arrays=lambda mesh, spec: build_twolevel_device_arrays(mesh, None, spec),
-        outputs=lambda g: (g.top0, g.top1, g.cell_start, g.tri_index),
-        stored=("lo", "hi", "res", "top", "leaf_res", "cell_start", "tri_index"), spec=lambda paper_n: "auto"),
+        outputs=lambda g: (g.top, g.cell_start, g.tri_index),
+        stored=("lo", "hi", "res", "top", "leaf_res", "window", "spanning", "cell_start", "tri_index"),
+        spec=lambda paper_n: "auto"),
     "kdtree": Contender(
         host=build_kdtree, device=lambda mesh, spec: build_kdtree_device(mesh, None, spec),
         arrays=lambda mesh, spec: build_kdtree_device_arrays(mesh, None, spec),

@@ -106,14 +106,19 @@ def test_kdtree_counting_work_leaves_hits_unchanged():
     assert np.all(iters <= tested + steps + 1)
 
 
-def test_twolevel_refines_the_cell_of_a_small_dense_object():
-    """A sphere in a large box: the top cell holding it gets its own fine grid, and a ray into it
-    tests a handful of its triangles."""
-    F, q, O, D = _sphere_on_a_floor("two-level", 50.0)
+@pytest.mark.parametrize("half", [50.0, 1e3])
+def test_twolevel_refines_the_cell_of_a_small_dense_object(half):
+    """A sphere on a large floor (the teapot in a stadium): the top cell holding it gets a fine
+    grid over the sphere's box, the floor in its spanning list, and a ray into it tests a handful
+    of triangles, and hits what the uniform grid hits."""
+    F, q, O, D = _sphere_on_a_floor("two-level", half)
     assert q.grid.stats.max_leaf_resolution > 1
     hit, work = q.traverser.closest(O, D, count=True)
     assert hit.valid.numpy().all()
-    assert work.tested.numpy().mean() < 0.05 * len(F)
+    assert work.tested.numpy().mean() < 0.02 * len(F)
+    _, ref, *_ = _sphere_on_a_floor("uniform", half)
+    for a, b in zip(ref.traverser.closest(O, D), hit):
+        assert np.array_equal(a.numpy(), b.numpy())
     for a, b in zip(q.traverser.closest(O, D), hit):
         assert np.array_equal(a.numpy(), b.numpy())
     n = q.traverser.per_iteration

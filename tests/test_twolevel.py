@@ -33,16 +33,29 @@ def test_twolevel_leaf_cells_hold_every_triangle_at_each_of_its_points():
     c = c3[:, 0] + tl.res[0] * (c3[:, 1] + tl.res[1] * c3[:, 2])
     r = tl.leaf_res[c]
     assert np.all(r >= 1) and np.all(tl.top[c, 1] != 0)
-    lc = np.clip(np.floor((g - c3) * r), 0, r - 1).astype(np.int64)
-    leaf = tl.top[c, 0].astype(np.int64) + lc[:, 0] + r[:, 0] * (lc[:, 1] + r[:, 1] * lc[:, 2])
+    w0, w1 = tl.window[c, 0].astype(np.float64), tl.window[c, 1].astype(np.float64)
+    lc = np.clip(np.floor((g - c3 - w0) * (r / (w1 - w0))), 0, r - 1).astype(np.int64)
+    base = tl.top[c, 0].astype(np.int64)
+    leaf = base + lc[:, 0] + r[:, 0] * (lc[:, 1] + r[:, 1] * lc[:, 2])
+
+    def held(cell, t):
+        return t in tl.tri_index[tl.cell_start[cell]:tl.cell_start[cell + 1]]
     for i in range(len(p)):
-        assert tri[i] in tl.tri_index[tl.cell_start[leaf[i]]:tl.cell_start[leaf[i] + 1]], f"point {i} lost"
+        # in the top cell's spanning list, or else in its window and in the leaf cell there
+        if tl.spanning[c[i]] and held(base[i] - 1, tri[i]):
+            continue
+        assert np.all((g[i] - c3[i] >= w0[i]) & (g[i] - c3[i] <= w1[i])), f"point {i} outside its window"
+        assert held(leaf[i], tri[i]), f"point {i} lost"
     # denser top cells get finer leaf grids; empty ones none
     per_cell = np.array([len(np.unique(tl.tri_index[tl.cell_start[o]:tl.cell_start[o + int(np.prod(rr))]]))
-                         for o, rr in zip(tl.top[:, 0], tl.leaf_res) if rr[0]])
+                         for o, rr in zip(tl.top[:, 0].astype(np.int64), tl.leaf_res) if rr[0]])
     res = tl.leaf_res[tl.leaf_res[:, 0] > 0].prod(axis=1)
     assert np.corrcoef(per_cell, res)[0, 1] > 0.8 and res.max() <= MAX_LEAF_RES ** 3
-    assert np.all((tl.leaf_res == 0) == (tl.top[:, 1:] == 0))
+    assert np.all((tl.leaf_res[:, 0] == 0) == np.all(tl.top[:, 1:] == 0, axis=1))
+    # the records hold the resolutions (10 bits an axis) and the windows' float32 bits
+    assert np.array_equal(tl.top[:, 1:2] >> np.array([0, 10, 20], np.uint32) & 1023, tl.leaf_res)
+    assert np.array_equal(tl.top[:, 1] >> 30 & 1, tl.spanning)
+    assert np.array_equal(tl.top[:, 2:].view(np.float32).reshape(-1, 2, 3), tl.window)
     s = tl.stats
     assert s.references == len(tl.tri_index) >= len(F) and s.cells == len(tl.cell_start) - 1
     assert s.bytes == tl.top.nbytes + tl.cell_start.nbytes + tl.tri_index.nbytes
@@ -76,3 +89,31 @@ def test_twolevel_specs_and_budget_are_clear_errors():
                                             r"\{'leaf': lam\} or raise max_bytes"):
         build_twolevel(V, F, {"leaf": 200.0}, max_bytes=50_000_000)
     assert build_twolevel(V, F, {"leaf": 1.0}, max_bytes=50_000_000).stats.cells > 0
+
+
+def test_twolevel_windows_and_spanning_lists():
+    """A small dense object on a large floor: its top cell's window is the object's box, not the
+    cell, its leaf grid puts a handful of triangles in a cell, and the floor's two triangles are
+    that cell's spanning list; top cells holding only the floor keep it in their leaf grids."""
+    from . import analytic
+    v, f = analytic.icosphere(3)
+    v = v + [18.0, 0.0, 18.0]   # inside one top cell (54 x 1 x 54 of 37 units)
+    half = 1e3
+    floor = np.array([[-half, -1.0, -half], [half, -1.0, -half], [half, -1.0, half], [-half, -1.0, half]])
+    V = np.concatenate([v, floor])
+    F = np.concatenate([f, len(v) + np.array([[0, 1, 2], [0, 2, 3]])])
+    tl = build_twolevel(V, F)
+    g = (V[:len(v)] - tl.lo) / tl.cell_size
+    c3 = np.unique(np.floor(g).astype(np.int64), axis=0)
+    assert len(c3) == 1, "the sphere lies in one top cell"
+    c = c3[0, 0] + tl.res[0] * (c3[0, 1] + tl.res[1] * c3[0, 2])
+    assert tl.spanning[c] and tl.spanning.sum() == 1
+    o = int(tl.top[c, 0])
+    assert sorted(tl.tri_index[tl.cell_start[o - 1]:tl.cell_start[o]]) == [len(f), len(f) + 1]
+    box = (g - c3[0]).min(axis=0), (g - c3[0]).max(axis=0)
+    assert np.all(tl.window[c, 0] <= box[0]) and np.all(tl.window[c, 1] >= box[1])
+    assert np.all(tl.window[c, 1] - tl.window[c, 0] < (box[1] - box[0]) + 3e-4)
+    n = int(np.prod(tl.leaf_res[c]))
+    per_cell = np.diff(tl.cell_start[o:o + n + 1])
+    assert per_cell.max() < 0.02 * len(f) and not np.isin(tl.tri_index[tl.cell_start[o]:tl.cell_start[o + n]],
+                                                        [len(f), len(f) + 1]).any()

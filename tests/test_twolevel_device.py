@@ -23,7 +23,7 @@ import drjit as dr
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = needs_backend
 
-ARRAYS = ("lo", "hi", "res", "top", "leaf_res", "cell_start", "tri_index")
+ARRAYS = ("lo", "hi", "res", "top", "leaf_res", "window", "spanning", "cell_start", "tri_index")
 
 
 def assert_same_twolevel(vertices, faces, spec="auto", **kw):
@@ -86,11 +86,11 @@ def test_arrays_path_stays_on_the_device(bunny):
     mesh = upload_mesh(*bunny, BACKEND)
     g = build_twolevel_device_arrays(mesh, None, {"top": 0.1})
     m = gridrt.backend.array_module(BACKEND)
-    for a in (g.top0, g.top1, g.cell_start, g.tri_index):
+    for a in (g.top, g.cell_start, g.tri_index):
         assert isinstance(a, m.UInt32)
     ref = build_twolevel(*bunny, {"top": 0.1})
     assert g.references == ref.stats.references == dr.width(g.tri_index)
-    np.testing.assert_array_equal(np.stack([g.top0.numpy(), g.top1.numpy()], axis=1), ref.top)
+    np.testing.assert_array_equal(g.top.numpy().reshape(-1, 8), ref.top)
     np.testing.assert_array_equal(g.tri_index.numpy(), ref.tri_index)
     # the same mesh builds again at other densities without a new upload
     again = build_twolevel_device(mesh, None, {"leaf": 1.0})
@@ -103,10 +103,10 @@ def test_budget_names_the_level(bunny):
     with pytest.raises(TwoLevelError, match=r"two-level top grid \d+x\d+x\d+ .* more than max_bytes=100,000; "
                                             r"lower \{'top': lam\} or raise max_bytes"):
         build_twolevel_device(*bunny, backend=BACKEND, max_bytes=100_000)
-    with pytest.raises(TwoLevelError, match=r"two-level leaf level .* more than max_bytes=30,000,000; "
+    with pytest.raises(TwoLevelError, match=r"two-level leaf level .* more than max_bytes=40,000,000; "
                                             r"lower \{'leaf': lam\} or raise max_bytes"):
-        build_twolevel_device(*bunny, {"leaf": 200.0}, backend=BACKEND, max_bytes=30_000_000)
-    assert build_twolevel_device(*bunny, {"leaf": 1.0}, backend=BACKEND, max_bytes=30_000_000).stats.cells > 0
+        build_twolevel_device(*bunny, {"leaf": 200.0}, backend=BACKEND, max_bytes=40_000_000)
+    assert build_twolevel_device(*bunny, {"leaf": 1.0}, backend=BACKEND, max_bytes=40_000_000).stats.cells > 0
 
 
 @pytest.mark.parametrize("spec, message", [
