@@ -224,7 +224,7 @@ def main(argv=None) -> int:
             rays = (f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} "
                     f"{str(same_hits):>9}")
         stats = r.grid.stats
-        shape = "x".join(map(str, stats.resolution)) if a.structure == "uniform" else f"depth {stats.depth}"
+        shape = f"depth {stats.depth}" if hasattr(stats, "depth") else "x".join(map(str, stats.resolution))
         print(f"{name:<10} {f'{w}x{h}':>9} {shape:>12} "
               f"{1 / wall[False]:>8.1f} {1 / wall[True]:>8.1f} {wall[False] / wall[True]:>5.2f} {str(same_img):>10} "
               f"{rays}", flush=True)
