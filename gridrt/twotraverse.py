@@ -8,14 +8,15 @@ the grid's own: ``TwoLevelDDA`` gives them its step (``_begin``, ``_next``, ``_w
 The leaf walls are not set up anew from the ray: a leaf grid spans its top cell's window, a box
 whose walls lie at fixed fractions of the cell's, so on each axis the window's far wall is the top
 DDA's next wall less a fixed part of ``tdelta``, and the leaf DDA's next wall is that less (walls
-left - 1) leaf steps (``tdelta (w1 - w0) / r``). The ray enters the leaf grid where it enters the
-window (a ray that misses it leaves the top cell at once, as from an empty one) and leaves it by
-the top DDA's step: no triangle of a top cell lies outside its window, and the top DDA's walls are
-its own, so no cell of either level is skipped or visited twice at a top cell's border. A ray
-parallel to an axis keeps its place in the window on that axis, from its origin. Empty leaf cells
-are skipped by their reach (``TwoLevelGrid.empty_reach``) as the uniform grid's. A top cell's
-spanning list, where it has one, is the first cell its ray visits there (window or not); its
-crossings belong to the top cell whatever leaf cell holds their point.
+left - 1) leaf steps (``tdelta (w1 - w0) / r``), counted back at every step. The ray enters the
+leaf grid where it enters the window (a ray that misses it leaves the top cell at once, as from an
+empty one) and leaves it by the top DDA's step: no triangle of a top cell lies outside its window,
+and the top DDA's walls are its own, so no cell of either level is skipped or visited twice at a
+top cell's border. A ray parallel to an axis keeps its place in the window on that
+axis, from its origin. Empty leaf cells are skipped by their reach (``TwoLevelGrid.empty_reach``)
+as the uniform grid's. A top cell's spanning list, where it has one, is the first cell its ray
+visits there (window or not); its crossings belong to the top cell whatever leaf cell holds their
+point.
 """
 from __future__ import annotations
 
@@ -179,16 +180,17 @@ class TwoLevelDDA(CellWalk):
 
     @dr.syntax
     def _move(self, entry: TwoLevelEntry, w: TwoLevelWalk, k, end):
-        """One step of the walking lanes (done with the leaf cell whose record was (k, end), or in
-        an empty top cell): (t_exit, inside, w, k, end); t_exit absolute, inside False once the top
-        cell is outside the grid.
+        """One step of the walking lanes (done with the leaf cell, or spanning list, whose record
+        was (k, end), or in an empty top cell): (t_exit, inside, w, k, end); t_exit absolute, inside
+        False once the top cell is outside the grid.
 
         In a leaf grid the ray leaves its leaf cell, or with skipping on the empty block of an empty
-        leaf cell's reach (as ``GridDDA.advance``, the walls of each axis counted back from the top
-        cell's far wall). Where that takes it out of the leaf grid, or the top cell is empty, the
-        top DDA steps instead (over an empty top cell's block with skipping on) and the ray enters
-        the new top cell's grid: behind a branch, which a SIMD packet or a warp skips unless one of
-        its lanes leaves its top cell.
+        leaf cell's reach (as ``GridDDA.advance``, the walls of each axis counted back from the
+        window's far wall); from a spanning list it goes on to the leaf cell where it enters the
+        window. Where a step takes it out of the leaf grid (its window), or
+        the top cell is empty or its window missed, the top DDA steps instead (over an empty top
+        cell's block with skipping on) and the ray enters the new top cell: behind a branch, which
+        a SIMD packet or a warp skips unless one of its lanes leaves its top cell.
         """
         m, V, F = self.types.m, self.types.Vec3, self.types.Float
         step = entry.top.step
