@@ -79,16 +79,15 @@ class TwoLevelWalk:
     """The walk's loop state: lanes walking on, the top DDA's cell and next walls (relative to the
     entry t), the top cell's leaf resolution (0: an empty top cell, or one whose window the ray
     misses), its first leaf cell (an empty one's reach; ``PENDING`` set while in its spanning
-    list), the leaf cell, and the leaf DDA's step and next wall per axis (relative to the entry t):
-    20 words, as few as the walk of two levels allows (the fewer, the fewer values a loop iteration
-    carries)."""
+    list), the leaf cell, the leaf step per axis with its reciprocal, and the window's far wall per
+    axis (relative to the entry t)."""
     DRJIT_STRUCT = {"search": object, "cell": object, "tnext": object, "lres": object, "loff": object,
-                    "lcell": object, "ldelta": object, "ltn": object}
+                    "lcell": object, "ldelta": object, "linv": object, "wnext": object}
 
     def __init__(self, search=None, cell=None, tnext=None, lres=None, loff=None, lcell=None, ldelta=None,
-                 ltn=None):
+                 linv=None, wnext=None):
         self.search, self.cell, self.tnext, self.lres = search, cell, tnext, lres
-        self.loff, self.lcell, self.ldelta, self.ltn = loff, lcell, ldelta, ltn
+        self.loff, self.lcell, self.ldelta, self.linv, self.wnext = loff, lcell, ldelta, linv, wnext
 
     def where(self) -> Where:
         return Where(self.cell, self.lres, self.lcell, self.loff)
@@ -121,7 +120,7 @@ class TwoLevelDDA(CellWalk):
         m, V = self.types.m, self.types.Vec3
         top = entry.top
         z = m.Array3i(0)
-        w = TwoLevelWalk(top.search, top.cell, top.tnext, z, m.UInt32(0), z, V(dr.inf), V(dr.inf))
+        w = TwoLevelWalk(top.search, top.cell, top.tnext, z, m.UInt32(0), z, V(dr.inf), V(0), V(dr.inf))
         return self._enter(w, entry, self.types.Float(0), top.search)
 
     def _record(self, cell, active):
@@ -158,14 +157,14 @@ class TwoLevelDDA(CellWalk):
         left = dr.clip(m.Array3i(dr.ceil((wnext - t0) * linv)), 1, r)
         along = dr.select(step > 0, r - left, left - 1)
         across = dr.clip(m.Array3i(dr.floor((entry.gfrac - w0) * rf / span)), 0, r - 1)
-        ltn = dr.select(moving, dr.fma(-V(left - 1), ldelta, wnext), dr.inf)
         full = entering & (r.x != 0) & hits
         listed = entering & spanning
         # a missed window: leave the cell as an empty one, after its spanning list
         loff = dr.select(full, word, dr.select(r.x != 0, 1, word)) | dr.select(listed, m.UInt32(PENDING), 0)
         w = TwoLevelWalk(w.search, w.cell, w.tnext, dr.select(entering, dr.select(full, r, 0), w.lres),
                          dr.select(entering, loff, w.loff), dr.select(full, dr.select(moving, along, across), w.lcell),
-                         dr.select(full, ldelta, w.ldelta), dr.select(full, ltn, w.ltn))
+                         dr.select(full, ldelta, w.ldelta), dr.select(full, linv, w.linv),
+                         dr.select(full, wnext, w.wnext))
         fetch = full | listed
         k, end = self.storage.cell(dr.select(listed, word - 1, self._leaf_index(w)), fetch)
         return w, dr.select(fetch, k, 0), dr.select(fetch, end, 0)
@@ -199,7 +198,8 @@ class TwoLevelDDA(CellWalk):
         in_leaf = w.lres.x != 0
         pending = w.loff >= PENDING
         moving = step != 0
-        ltn = w.ltn
+        left = dr.select(step > 0, w.lres - w.lcell, w.lcell + 1)
+        ltn = dr.select(moving, dr.fma(-V(left - 1), w.ldelta, w.wnext), dr.inf)
         if dr.hint(self.skip_empty, mode="scalar"):
             reach = dr.select(in_leaf & (end == 0), m.Int32(k), 1)
             extra = F(reach - 1)
@@ -212,19 +212,17 @@ class TwoLevelDDA(CellWalk):
         t_exit = dr.minimum(dr.minimum(far.x, far.y), far.z)
         if dr.hint(self.skip_empty, mode="scalar"):
             # walls of the other axes crossed before t_exit
-            before = dr.clip(dr.ceil((t_exit - ltn) / w.ldelta), 0, extra)
+            before = dr.clip(dr.ceil((t_exit - ltn) * w.linv), 0, extra)
             n = dr.select(axis, reach, dr.select(moving, m.Array3i(before), 0))
-            ltn = dr.select(moving, dr.fma(w.ldelta, V(n), ltn), ltn)
         else:
             n = dr.select(axis, 1, 0)
-            ltn = dr.select(axis, ltn + w.ldelta, ltn)
         lcell = w.lcell + n * step
         # done with the spanning list: into the leaf grid at the cell found on entry, if any
         to_leaf = active & pending & in_leaf
         leaf_step = active & ~pending & in_leaf & ~dr.any((lcell < 0) | (lcell >= w.lres))
         top_step = active & ~leaf_step & ~to_leaf
         w = TwoLevelWalk(w.search, w.cell, w.tnext, w.lres, dr.select(to_leaf, w.loff & (PENDING - 1), w.loff),
-                         dr.select(leaf_step, lcell, w.lcell), w.ldelta, dr.select(leaf_step, ltn, w.ltn))
+                         dr.select(leaf_step, lcell, w.lcell), w.ldelta, w.linv, w.wnext)
         t_exit = dr.select(to_leaf, -dr.inf, t_exit)
         inside = m.Bool(True)
         k_top, end_top = m.UInt32(0), m.UInt32(0)
@@ -243,7 +241,7 @@ class TwoLevelDDA(CellWalk):
         relative = Entry(e.search, e.t_end, e.cell, e.tnext, e.tdelta, e.step, F(0))
         t_exit, cell, tnext, inside = self.grid.advance(relative, w.cell, w.tnext, top_reach)
         w = TwoLevelWalk(w.search, dr.select(top_step, cell, w.cell), dr.select(top_step, tnext, w.tnext), w.lres,
-                         w.loff, w.lcell, w.ldelta, w.ltn)
+                         w.loff, w.lcell, w.ldelta, w.linv, w.wnext)
         w, k, end = self._enter(w, entry, t_exit, top_step & inside)
         return dr.select(top_step, t_exit, t_leaf), ~top_step | inside, w, k, end
 
