@@ -38,7 +38,8 @@ NODE_STEPS = {"llvm": 2, "cuda": 2}
 
 SPLIT_SLACK = 2.0**-21
 """Relative width (four float32 roundings) within which a split distance counts as on the
-interval's end: both children are then visited."""
+interval's end, and (of the tree's extent) within which a ray parallel to a split plane lies in it:
+both children are then visited."""
 
 
 @dataclass
@@ -141,7 +142,12 @@ class KdTraverser:
         F = self.types.Float
         return dr.alloc_local(self.types.m.UInt32, n), dr.alloc_local(F, n), dr.alloc_local(F, n)
 
-    def _step(self, st: _State, o, d, inv, stack, best_t=None) -> _State:
+    def _plane_width(self):
+        """Distance from a split plane within which a ray parallel to it lies in it (Float)."""
+        lo, hi = self.constants.lo, self.constants.hi
+        return self.types.Float(SPLIT_SLACK * dr.maximum(dr.maximum(hi.x - lo.x, hi.y - lo.y), hi.z - lo.z))
+
+    def _step(self, st: _State, o, d, inv, stack, plane, best_t=None) -> _State:
         """The node step of an iteration, for lanes with no triangle of their leaf left.
 
         A lane that has finished a leaf leaves it: it stops where its best hit lies before the
@@ -167,10 +173,10 @@ class KdTraverser:
 
         st = _State(search, node, tn, tf, st.k, st.end, at_leaf, sp)
         for _ in range(self.node_steps):
-            st = self._descend(st, go & st.search & ~st.at_leaf, o, d, inv, stack)
+            st = self._descend(st, go & st.search & ~st.at_leaf, o, d, inv, stack, plane)
         return st
 
-    def _descend(self, st: _State, down, o, d, inv, stack) -> _State:
+    def _descend(self, st: _State, down, o, d, inv, stack, plane) -> _State:
         """One level down for the lanes ``down``: a leaf gives its (start, end) range; an inner
         node sends the lane to the child it meets first, pushing the other where the ray crosses
         both (the same split distance ends the near interval and starts the far one)."""
@@ -195,19 +201,22 @@ class KdTraverser:
         empty = (rec.x >> 2) & 3        # children that are empty leaves: never visited
         first_empty = (empty & dr.select(above_first, 2, 1)) != 0
         second_empty = (empty & dr.select(above_first, 1, 2)) != 0
-        # A ray parallel to the plane stays on its side. Otherwise both children are visited
-        # where the split distance lies within a few roundings of the interval: an interval
-        # thinner than float resolution (a ray from afar across a thin slab) must not lose its
-        # far side to rounding. The interval is cut at the split distance clamped into it, so
-        # the leaves' intervals still follow each other without gap or overlap.
+        # A ray parallel to the plane stays on its side, unless it lies in the plane (within
+        # ``plane``): a crossing there may belong to either side (``owns``), so both are visited
+        # over the whole interval. Otherwise both children are visited where the split distance
+        # lies within a few roundings of the interval: an interval thinner than float resolution
+        # (a ray from afar across a thin slab) must not lose its far side to rounding. The
+        # interval is cut at the split distance clamped into it, so the leaves' intervals still
+        # follow each other without gap or overlap.
         parallel = da == 0
+        in_plane = parallel & (dr.abs(oa - split) <= plane)
         tsplit = (split - oa) * ia
         slack = SPLIT_SLACK * dr.abs(tsplit)
         crosses = ~parallel & (tsplit <= tf + slack)          # the ray reaches the second child
         near = (parallel | (tsplit >= tn - slack)) & ~first_empty
-        far = crosses & ~second_empty
+        far = (crosses | in_plane) & ~second_empty
         both = inner & near & far
-        ts = dr.clip(tsplit, tn, tf)
+        ts = dr.select(parallel, tn, dr.clip(tsplit, tn, tf))
         snode.write(second, sp, both)
         stn.write(ts, sp, both)
         stf.write(tf, sp, both)
@@ -244,13 +253,14 @@ class KdTraverser:
         inv = dr.rcp(d)
         st = self._start(o, d, tmin, tmax, active)
         stack = self._stack()
+        plane = self._plane_width()
         state = visitor.start()
         per_iteration = self.per_iteration if visitor.fused else 1
         while dr.hint(st.search, label=label, exclude=[self, visitor, per_iteration]):
             if work is not None:
                 work.iterations += 1
                 work.stepped += m.UInt32(st.search & (st.k >= st.end))
-            st = self._step(st, o, d, inv, stack, visitor.horizon(state))
+            st = self._step(st, o, d, inv, stack, plane, visitor.horizon(state))
             for _ in range(per_iteration):
                 if dr.hint(st.search & (st.k < st.end), exclude=[self, visitor]):
                     state, go_on = visitor.visit(state, st.k, st.node, st.search)

@@ -7,11 +7,16 @@ other seeds, and well below what a broken traversal or intersector produces. The
 """
 from __future__ import annotations
 
+import ctypes
+
+import drjit as dr
 import numpy as np
 import pytest
 
 import gridrt
 from gridrt.grid import GridError, build_grid
+from harness.bruteforce import intersect_bruteforce
+from harness.rays import random_rays
 from harness import stability as st
 from harness.rays import random_soup
 from harness.shapes import icosphere
@@ -24,11 +29,8 @@ FP64 = [(i, "fp64") for i in st.INTERSECTORS]
 ROBUST = [("moller", "fp32"), ("watertight", "fp32")] + FP64   # fp32 engines that should agree exactly
 
 
-@pytest.fixture(scope="module", params=["uniform", "two-level"])
+@pytest.fixture(scope="module", params=["uniform", "two-level", "kdtree"])
 def tr(request):
-    # Not the kd-tree: with it as a parameter the full suite's process crashed in the first
-    # kd-tree query here (never when this file runs alone or after a few others);
-    # ``python -m harness stability --structure kdtree`` covers the kd-tree.
     return st.Tracer("llvm", repeats=0, structure=request.param)
 
 
@@ -197,6 +199,60 @@ def test_largest_grid_under_a_budget_is_the_largest():
 def test_invalid_rays_miss_and_never_raise(tr):
     table = st.case_invalid(tr, n=300, engines=FP32 + [("watertight", "fp64"), ("moller", "fp16")])[0]
     assert _max(table, FP32 + [("watertight", "fp64"), ("moller", "fp16")]) == 0.0
+
+
+# -- the kd-tree's stack ------------------------------------------------------------------------------
+
+def _printed(capfd) -> str:
+    """What the process wrote to stdout and stderr since the last call (Dr.Jit's kernels print with
+    C stdio, flushed first)."""
+    ctypes.CDLL(None).fflush(None)
+    out = capfd.readouterr()
+    return out.out + out.err
+
+
+def _stack_rays(tree, V, F, n, seed):
+    """Random rays around the soup (axis-parallel, tiny and zero direction components among them),
+    and as many again starting exactly on split planes of the tree, moving along and across them."""
+    o, d = random_rays((V, F), n, seed=seed)
+    rng = np.random.default_rng(seed)
+    inner = np.flatnonzero(tree.nodes[:, 0] & 3 != 3)
+    pick = inner[rng.integers(0, len(inner), n)]
+    axis = (tree.nodes[pick, 0] & 3).astype(np.int64)
+    o2 = rng.uniform(V.min(axis=0), V.max(axis=0), (n, 3)).astype(np.float32)
+    o2[np.arange(n), axis] = tree.nodes[pick, 1].view(np.float32)
+    d2 = rng.normal(size=(n, 3)).astype(np.float32)
+    d2[np.arange(n // 2), axis[:n // 2]] = 0.0          # half of them in the plane
+    return np.concatenate([o, o2]), np.concatenate([d, d2])
+
+
+def test_kdtree_stack_stays_in_bounds_on_every_query(capfd):
+    """Dr.Jit's debug mode range-checks every local-memory access and gather: no query reads or
+    writes the traversal stack (or a node, a reference) out of bounds, and the hits are the brute
+    force's (all hits included: a ray lying in a split plane crosses on both of its sides)."""
+    V, F = random_soup(300, seed=12, size=0.15)
+    _printed(capfd)
+    with dr.scoped_set_flag(dr.JitFlag.Debug, True):
+        # the check is live and its report reaches this test
+        buf = dr.alloc_local(dr.llvm.UInt32, 2)
+        buf[dr.opaque(dr.llvm.UInt32, 2)] = dr.llvm.UInt32(1)
+        dr.eval(buf[dr.llvm.UInt32(0)])
+        assert "out-of-bounds write to position 2 in an array of size 2" in _printed(capfd)
+        q = gridrt.HitQuery((V, F), "watertight", backend="llvm", structure="kdtree", freeze=False)
+        o, d = _stack_rays(q.grid, V, F, 2000, seed=3)
+        hits = {mode: q.run(o, d, mode=mode) for mode in ("first", "any", "all")}
+        O, D = q.device_rays(o, d)
+        dr.eval(q.traverser.transmittance(O, D))
+        printed = _printed(capfd)
+    assert "out-of-bounds" not in printed, printed[:2000]
+    ok = np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1)
+    ref = intersect_bruteforce(V, F, o[ok], d[ok], edge_eps=0)
+    first = hits["first"]
+    assert np.mean(first.hit[ok] != ref.hit) < 0.002
+    both = first.hit[ok] & ref.hit
+    assert np.allclose(first.t[ok][both], ref.t[both], rtol=1e-4)
+    assert np.array_equal(hits["any"].hit, first.hit)
+    assert np.array_equal(hits["all"].hit, first.hit)
 
 
 # -- shading ---------------------------------------------------------------------------------------
