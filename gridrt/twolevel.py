@@ -43,7 +43,7 @@ import numpy as np
 from . import memory
 from .grid import GridError, _offsets, _overlap, _pairs, _triangles, build_grid, plan_grid
 
-TOP_DENSITY = 1.0 / 8.0
+TOP_DENSITY = 1.0 / 16.0
 """Top cells per triangle of 'auto'."""
 LEAF_DENSITY = 4.0
 """Leaf cells per triangle reference of a top cell, for 'auto'."""

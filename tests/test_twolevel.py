@@ -82,7 +82,7 @@ def test_twolevel_specs_and_budget_are_clear_errors():
     for bad in (0, -1.0, float("nan"), True, "2"):
         with pytest.raises(TwoLevelError, match="two-level leaf density must be a finite number > 0"):
             build_twolevel(V, F, {"leaf": bad})
-    with pytest.raises(TwoLevelError, match=r"two-level top grid 7x7x7 .* more than max_bytes=100,000; lower "
+    with pytest.raises(TwoLevelError, match=r"two-level top grid 5x5x5 .* more than max_bytes=100,000; lower "
                                             r"\{'top': lam\} or raise max_bytes"):
         build_twolevel(V, F, max_bytes=100_000)
     with pytest.raises(TwoLevelError, match=r"two-level leaf level .* more than max_bytes=50,000,000; lower "
@@ -97,12 +97,12 @@ def test_twolevel_windows_and_spanning_lists():
     that cell's spanning list; top cells holding only the floor keep it in their leaf grids."""
     from . import analytic
     v, f = analytic.icosphere(3)
-    v = v + [18.0, 0.0, 18.0]   # inside one top cell (54 x 1 x 54 of 37 units)
+    v = v + [18.0, 0.0, 18.0]   # inside one top cell (54 x 1 x 54 of 37 units at top 1/8)
     half = 1e3
     floor = np.array([[-half, -1.0, -half], [half, -1.0, -half], [half, -1.0, half], [-half, -1.0, half]])
     V = np.concatenate([v, floor])
     F = np.concatenate([f, len(v) + np.array([[0, 1, 2], [0, 2, 3]])])
-    tl = build_twolevel(V, F)
+    tl = build_twolevel(V, F, {"top": 1 / 8})
     g = (V[:len(v)] - tl.lo) / tl.cell_size
     c3 = np.unique(np.floor(g).astype(np.int64), axis=0)
     assert len(c3) == 1, "the sphere lies in one top cell"
