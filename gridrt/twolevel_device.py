@@ -31,7 +31,7 @@ cell. The steps, all on the device but the per-top-cell plan:
    ``d'(x) = min over y on x's line of max(|x - y|, d(y))``, one loop over the line per cell.
 
 Host traffic: the uniform build's (mesh bounds, candidate and kept counts) twice, the per-top-cell
-counts and boxes and their plan (about 120 bytes a top cell, a top cell per 8 triangles) and the
+counts and boxes and their plan (about 120 bytes a top cell, a top cell per 16 triangles) and the
 leaf cell total; ``build_twolevel_device`` adds one transfer of the stored arrays at the end.
 """
 from __future__ import annotations
