@@ -1,8 +1,9 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|revision]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|repeats|ahead|revision]
                                          [--against REV] [--structure uniform|kdtree] [--scene Bunny ...]
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
+                                         [--hits traced|frozen]
 
 Knobs: ``skip``, empty-space skipping (``skip_empty``) against the paper's plain 3D-DDA; ``tests``,
 two triangle tests per loop iteration against one (``tests_per_iteration``); ``aligned``, storage
@@ -16,12 +17,17 @@ compacted shadow and secondary rays against one kernel (``Renderer(compact=...)`
 (``Renderer(llvm_block_size=...)``), against Dr.Jit's default (the hit rates set it around each
 call, as a ``HitQuery`` does not set it itself); ``threads``, Dr.Jit's thread pool at ``THREADS_ON``
 workers against its default (one per core; ``dr.set_thread_count``, set around every call, outside
-the time taken); ``revision``, this tree's tracer against the ``gridrt`` package of git revision
+the time taken); ``repeats``, the closest-hit and any-hit visitors skipping the test of a triangle that
+was one of the last two they tested (``visitors.SKIP_REPEATS``) against testing every reference
+(set around every call: a HitQuery's bare calls trace anew); ``ahead``, the fused walk's cell step
+taken before the iteration's visits (``dda.STEP_AHEAD``) against after them; ``revision``, this tree's tracer against the ``gridrt`` package of git revision
 ``--against REV`` (default ``main``), imported beside it in the same process (a change's before and
 after, timed in turn).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
 and off, timed frame by frame in turn (``harness.timing.time_interleaved``), and the closest-hit
-rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn.
+rate of ``HitQuery`` on the camera's primary rays (rays already on the device), also in turn:
+``--hits traced`` (default) by bare ``Traverser.closest`` calls (moller), which trace anew every call,
+``--hits frozen`` by ``HitQuery.run`` (watertight, its frozen kernel replayed), as ``harness bench``.
 Prints medians, the on/off ratios, and whether the two images and the two sets of hits are
 identical (they must be: no knob changes the answer).
 """
@@ -44,10 +50,12 @@ sys.path.insert(0, ROOT)
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
          "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
          "compact": "compacted wavefront against one kernel", "block": "gridrt's LLVM block size against Dr.Jit's default",
-         "threads": "1 pool thread against the default", "revision": "this tree's gridrt against --against REV's"}
+         "threads": "1 pool thread against the default",
+         "repeats": "repeated triangles skipped against tested",
+         "ahead": "the cell step before the visits against after them", "revision": "this tree's gridrt against --against REV's"}
 FRAMES_ONLY = ("tiles", "compact")
 """Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
-PER_CALL = ("block", "threads")
+PER_CALL = ("block", "threads", "repeats", "ahead")
 """Knobs read at every kernel launch, not when a renderer is built: set around each timed call."""
 THREADS_ON = 1
 _REVISION = {}
@@ -121,6 +129,12 @@ def knob(name: str, on: bool, backend: str, frames: bool = True):
         return (contextlib.nullcontext(), {"llvm_block_size": size}) if frames else (gbackend.llvm_block_size(size), {})
     if name == "threads":
         return (thread_count(THREADS_ON) if on else contextlib.nullcontext()), {}
+    if name == "repeats":
+        from gridrt import visitors
+        return mock.patch.object(visitors, "SKIP_REPEATS", on), {}
+    if name == "ahead":
+        from gridrt import dda
+        return mock.patch.object(dda, "STEP_AHEAD", on), {}
     if on:  # the other knobs are on in the tracer as it stands
         return contextlib.nullcontext(), {}
     if name == "aligned":
@@ -159,7 +173,12 @@ def frames(scene, variant, backend, protocol, name, structure="uniform"):
     return rs[True], {on: t[on]["wall_s"]["median"] for on in rs}, same
 
 
-def hit_rates(scene, backend, repeats, name, structure="uniform"):
+def hit_rates(scene, backend, repeats, name, structure="uniform", frozen=False):
+    """({False: Mrays/s, True: Mrays/s}, same hits) of the knob off and on, call by call in turn.
+
+    frozen=False: ``Traverser.closest`` (moller) called bare, traced anew every call; True:
+    ``HitQuery.run`` as a user calls it (its default intersector, watertight), its frozen kernel
+    recorded in the first call (with the knob set) and replayed, as ``harness bench`` times it."""
     import drjit as dr
 
     o, d = scene.camera.primary_rays()
@@ -169,21 +188,32 @@ def hit_rates(scene, backend, repeats, name, structure="uniform"):
         pkg = package(name, on)
         with setting:
             grid = scene.grid if structure == "uniform" else "auto"   # a kd-tree picks its own planes
-            qs[on] = pkg.HitQuery(same_scene(scene, pkg), "moller", grid=grid, backend=backend, structure=structure, **kw)
-    O, D = qs[True].device_rays(o, d)
+            isect = () if frozen else ("moller",)
+            qs[on] = pkg.HitQuery(same_scene(scene, pkg), *isect, grid=grid, backend=backend, structure=structure,
+                                  **kw)
+    if frozen:
+        O, D = qs[True].m.TensorXf(o), qs[True].m.TensorXf(d)
+    else:
+        O, D = qs[True].device_rays(o, d)
+
+    def call(q):
+        if not frozen:
+            return list(q.traverser.closest(O, D))
+        h = q.run(O, D)
+        return [h.hit, h.t, h.tri, h.u, h.v]
     secs, hits = {False: [], True: []}, {}
     for i in range(repeats + 1):
         for on, q in qs.items():
             with per_call(name, on, backend, frames=False):  # set outside the time taken
                 t0 = time.perf_counter()
-                res = q.traverser.closest(O, D)
+                res = call(q)
                 dr.eval(res)
                 dr.sync_thread()
                 dt = time.perf_counter() - t0
             if i:
                 secs[on].append(dt)
             else:
-                hits[on] = [a.numpy() for a in res]
+                hits[on] = [np.asarray(a.numpy() if hasattr(a, "numpy") else a) for a in res]
     same = all(np.array_equal(a, b) for a, b in zip(hits[False], hits[True]))
     return {on: len(o) / statistics.median(s) / 1e6 for on, s in secs.items()}, same
 
@@ -204,6 +234,9 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--structure", choices=gridrt.structures.NAMES, default="uniform",
                     help="the acceleration structure (default uniform; the grid-only knobs need it)")
+    ap.add_argument("--hits", choices=("traced", "frozen"), default="traced",
+                    help="closest hits by bare Traverser.closest calls (moller, traced every call; default) or by "
+                         "HitQuery.run (watertight, frozen), as harness bench takes them")
     ap.add_argument("--against", metavar="REV", default="main", help="the revision of --knob revision (default main)")
     a = ap.parse_args(argv)
     if a.knob == "revision":
@@ -220,7 +253,7 @@ def main(argv=None) -> int:
         r, wall, same_img = frames(scene, a.variant, backend, Protocol(a.warmup, a.frames), a.knob, a.structure)
         rays = "-"
         if a.knob not in FRAMES_ONLY:
-            rate, same_hits = hit_rates(scene, backend, a.frames, a.knob, a.structure)
+            rate, same_hits = hit_rates(scene, backend, a.frames, a.knob, a.structure, a.hits == "frozen")
             rays = (f"{rate[False]:>10.1f} {rate[True]:>10.1f} {rate[True] / rate[False]:>5.2f} "
                     f"{str(same_hits):>9}")
         stats = r.grid.stats
