@@ -1,6 +1,6 @@
 """A traversal knob on against off, side by side in one run.
 
-    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|repeats|ahead|revision]
+    python benchmarks/bench_traversal.py [--knob skip|tests|aligned|tiles|compact|block|threads|revision]
                                          [--against REV] [--structure uniform|kdtree] [--scene Bunny ...]
                                          [--backend llvm|cuda] [--scale 0.5] [--grid auto|scene|N] [--frames 7]
                                          [--hits traced|frozen]
@@ -17,10 +17,7 @@ compacted shadow and secondary rays against one kernel (``Renderer(compact=...)`
 (``Renderer(llvm_block_size=...)``), against Dr.Jit's default (the hit rates set it around each
 call, as a ``HitQuery`` does not set it itself); ``threads``, Dr.Jit's thread pool at ``THREADS_ON``
 workers against its default (one per core; ``dr.set_thread_count``, set around every call, outside
-the time taken); ``repeats``, the closest-hit and any-hit visitors skipping the test of a triangle that
-was one of the last two they tested (``visitors.SKIP_REPEATS``) against testing every reference
-(set around every call: a HitQuery's bare calls trace anew); ``ahead``, the fused walk's cell step
-taken before the iteration's visits (``dda.STEP_AHEAD``) against after them; ``revision``, this tree's tracer against the ``gridrt`` package of git revision
+the time taken); ``revision``, this tree's tracer against the ``gridrt`` package of git revision
 ``--against REV`` (default ``main``), imported beside it in the same process (a change's before and
 after, timed in turn).
 Per scene, at the paper's resolution times --scale: Whitted frames of the variant with the knob on
@@ -50,12 +47,10 @@ sys.path.insert(0, ROOT)
 KNOBS = {"skip": "skip_empty on against off", "tests": "2 triangle tests per iteration against 1",
          "aligned": "aligned storage against misaligned", "tiles": "4-row strips of pixels against rows",
          "compact": "compacted wavefront against one kernel", "block": "gridrt's LLVM block size against Dr.Jit's default",
-         "threads": "1 pool thread against the default",
-         "repeats": "repeated triangles skipped against tested",
-         "ahead": "the cell step before the visits against after them", "revision": "this tree's gridrt against --against REV's"}
+         "threads": "1 pool thread against the default", "revision": "this tree's gridrt against --against REV's"}
 FRAMES_ONLY = ("tiles", "compact")
 """Knobs of the renderer alone (a HitQuery has no tile order and no ray list)."""
-PER_CALL = ("block", "threads", "repeats", "ahead")
+PER_CALL = ("block", "threads")
 """Knobs read at every kernel launch, not when a renderer is built: set around each timed call."""
 THREADS_ON = 1
 _REVISION = {}
@@ -129,12 +124,6 @@ def knob(name: str, on: bool, backend: str, frames: bool = True):
         return (contextlib.nullcontext(), {"llvm_block_size": size}) if frames else (gbackend.llvm_block_size(size), {})
     if name == "threads":
         return (thread_count(THREADS_ON) if on else contextlib.nullcontext()), {}
-    if name == "repeats":
-        from gridrt import visitors
-        return mock.patch.object(visitors, "SKIP_REPEATS", on), {}
-    if name == "ahead":
-        from gridrt import dda
-        return mock.patch.object(dda, "STEP_AHEAD", on), {}
     if on:  # the other knobs are on in the tracer as it stands
         return contextlib.nullcontext(), {}
     if name == "aligned":
@@ -213,7 +202,7 @@ def hit_rates(scene, backend, repeats, name, structure="uniform", frozen=False):
             if i:
                 secs[on].append(dt)
             else:
-                hits[on] = [np.asarray(a.numpy() if hasattr(a, "numpy") else a) for a in res]
+                hits[on] = [a.numpy() for a in res]
     same = all(np.array_equal(a, b) for a, b in zip(hits[False], hits[True]))
     return {on: len(o) / statistics.median(s) / 1e6 for on, s in secs.items()}, same
 

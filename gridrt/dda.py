@@ -123,11 +123,6 @@ class Work:
         return Work(m.UInt32(0), m.UInt32(0), m.UInt32(0))
 
 
-STEP_AHEAD = True
-"""Whether the fused walk steps the lanes that leave their cell in an iteration, and fetches the next
-cell's record, before that iteration's visits (True) or after them (False); same walk either way."""
-
-
 class CellWalk:
     """The two loop shapes of a walk over cells, written once for every cell structure (``GridDDA``,
     ``gridrt.twotraverse.TwoLevelDDA``): ``walk`` per the module's contract, in terms of three
@@ -148,32 +143,6 @@ class CellWalk:
             return self._walk_cells(entry, visitor, state, work, label)
         return self._walk_fused(entry, visitor, state, int(per_iteration), work, label)
 
-    def _next(self, entry, walk, visitor, state, k, end):
-        """Leave the cell whose range (when entered) was (k, end): (walk, k, end), the walk stepped
-        on, the lanes that left the grid, passed t_end or the visitor's horizon stopped, and the
-        next cell's range."""
-        t_exit, inside, walk, k, end = self._move(entry, walk, k, end)
-        walk.search &= self._goes_on(entry, visitor, state, t_exit, inside)
-        return walk, k, end
-
-    def _arrive(self, entry, visitor, state, search, moved):
-        """(walk, k, end) once a ``_move`` (moved) is taken by the lanes ``search``, those that left
-        the grid, passed t_end or the visitor's horizon stopped."""
-        t_exit, inside, walk, k, end = moved
-        return self._with_search(walk, search & self._goes_on(entry, visitor, state, t_exit, inside)), k, end
-
-    def _goes_on(self, entry, visitor, state, t_exit, inside):
-        """Where a lane that left its cell at t_exit (absolute) walks on: inside the grid (or
-        structure), not past t_end nor the visitor's horizon."""
-        horizon = visitor.horizon(state)
-        go = (t_exit <= self._t_end(entry)) & inside
-        return go if horizon is None else go & (horizon > t_exit)
-
-    @staticmethod
-    def _with_search(walk, search):
-        """``walk`` (a DRJIT_STRUCT with a ``search`` field) with ``search`` in its place."""
-        return type(walk)(**{**{f: getattr(walk, f) for f in type(walk).DRJIT_STRUCT}, "search": search})
-
     def _visit(self, visitor, state, walk, k, work):
         """Reference k of the walk's cell to the visitor, which may stop lanes: (state, k + 1)."""
         state, go_on = visitor.visit(state, k, self._where(walk), walk.search)
@@ -189,29 +158,18 @@ class CellWalk:
         ``per_iteration``) of the current cell, if any is left, and then steps to the next cell if
         none is: lanes of a SIMD packet or a warp stay busy although their cells hold different
         numbers of triangles (nested loops would idle them until the fullest cell of the packet is
-        done), and leaving a cell costs no iteration of its own.
-
-        The lanes that leave their cell in an iteration (those with at most ``per_iteration``
-        references left) take the step, and fetch the next cell's record, before the visits: the
-        step depends on the walk alone, so that fetch's latency overlaps the visits' fetches
-        instead of following them. Whether the lane goes on (the visitor's horizon) is decided
-        after the visits, as before; the walk's states are the same."""
+        done), and leaving a cell costs no iteration of its own."""
         walk, k, end = self._begin(entry)
         # The loop state is the walk, the cell's range, the query's state and the work; the
         # per-ray constants (entry) and the Python objects stay out of it (fewer values to trace).
         while dr.hint(walk.search, label=label, exclude=[self, entry, visitor, per_iteration]):
             if work is not None:
                 work.iterations += 1
-            # an empty cell's record (reach, 0) leaves at once; k + per_iteration cannot wrap
-            leaving = walk.search & (k + per_iteration >= end)
-            if dr.hint(STEP_AHEAD, mode="scalar"):
-                moved = self._move(entry, self._with_search(walk, leaving), k, end)
             for _ in range(per_iteration):
                 if dr.hint(walk.search & (k < end), exclude=[self, visitor]):
                     state, k = self._visit(visitor, state, walk, k, work)
-            if dr.hint(walk.search & leaving, exclude=[self, entry, visitor]):
-                walk, k, end = self._arrive(entry, visitor, state, walk.search,
-                                            moved if STEP_AHEAD else self._move(entry, walk, k, end))
+            if dr.hint(walk.search & (k >= end), exclude=[self, entry, visitor]):
+                walk, k, end = self._next(entry, walk, visitor, state, k, end)
                 if work is not None:
                     work.stepped += 1
         return state, work
@@ -359,12 +317,16 @@ class GridDDA(CellWalk):
                   (cell.z >= 0) & (cell.z < res[2]))
         return entry.tbase + t_leave, cell, tnext, inside
 
-    def _move(self, entry: Entry, walk: Walk, k, end):
-        """Step the lanes ``walk.search`` out of their cell (record (k, end) when entered):
-        (t_exit, inside, walk, k, end) with the new cell's record (0, 0 where it is outside)."""
-        t_exit, cell, tnext, inside = self.advance(entry, walk.cell, walk.tnext, self.reach(k, end))
-        k, end = self.cell_range(cell, walk.search & inside)
-        return t_exit, inside, Walk(walk.search, cell, tnext), k, end
+    def _leave(self, entry: Entry, walk: Walk, visitor, state, k, end):
+        """Step ``walk`` out of its cell (record (k, end) when entered) and stop the lanes that
+        left the grid, passed t_end or the visitor's horizon."""
+        t_exit, walk.cell, walk.tnext, inside = self.advance(entry, walk.cell, walk.tnext, self.reach(k, end))
+        horizon = visitor.horizon(state)
+        if horizon is None:
+            walk.search &= (t_exit <= entry.t_end) & inside
+        else:
+            walk.search &= (horizon > t_exit) & (t_exit <= entry.t_end) & inside
+        return walk
 
     # -- ownership ------------------------------------------------------------------------------
     @dr.syntax
@@ -395,9 +357,10 @@ class GridDDA(CellWalk):
         walk = Walk(entry.search, entry.cell, entry.tnext)
         return walk, *self.cell_range(walk.cell, walk.search)
 
-    @staticmethod
-    def _t_end(entry: Entry):
-        return entry.t_end
+    def _next(self, entry: Entry, walk: Walk, visitor, state, k, end):
+        """``_leave`` the cell whose range (when entered) was (k, end), and the next cell's range."""
+        walk = self._leave(entry, walk, visitor, state, k, end)
+        return walk, *self.cell_range(walk.cell, walk.search)
 
     @staticmethod
     def _where(walk: Walk):

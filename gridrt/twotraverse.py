@@ -245,9 +245,15 @@ class TwoLevelDDA(CellWalk):
         w, k, end = self._enter(w, entry, t_exit, top_step & inside)
         return dr.select(top_step, t_exit, t_leaf), ~top_step | inside, w, k, end
 
-    @staticmethod
-    def _t_end(entry: TwoLevelEntry):
-        return entry.top.t_end
+    def _next(self, entry: TwoLevelEntry, w: TwoLevelWalk, visitor, state, k, end):
+        """(w, k, end): ``w`` stepped on, the lanes that left the grid, passed t_end or the visitor's
+        horizon stopped, and the new leaf cell's record."""
+        t_exit, inside, w, k, end = self._move(entry, w, k, end)
+        horizon = visitor.horizon(state)
+        w.search &= (t_exit <= entry.top.t_end) & inside
+        if horizon is not None:
+            w.search &= horizon > t_exit
+        return w, k, end
 
     # -- ownership ------------------------------------------------------------------------------
     @dr.syntax

@@ -29,11 +29,6 @@ import drjit as dr
 INVALID = 0xFFFFFFFF
 SAME_CROSSING = 1e-6
 """Crossings of a shadow ray closer than this (relative to t) to the previous one are the same."""
-SKIP_REPEATS = True
-"""Whether the closest-hit and any-hit visitors skip the test of a triangle that was one of the
-last two they tested (a triangle referenced by several cells is met again in the next cell): its
-answer cannot change (a closest hit's best t only decreases, an any-hit lane that met it has
-stopped), so skipping it changes no hit. The ids ride in the visitor's state (two words)."""
 
 
 def hit_bounds(F, tmin, tmax):
@@ -56,39 +51,19 @@ class TriangleHit:
 
 
 class Nearest:
-    """Closest-hit loop state: the best t, tri, u, v so far (tri INVALID: none yet), and the last
-    two triangles tested (``SKIP_REPEATS``; None when off)."""
-    DRJIT_STRUCT = {"t": object, "tri": object, "u": object, "v": object, "last": object}
+    """Closest-hit loop state: the best t, tri, u, v so far (tri INVALID: none yet)."""
+    DRJIT_STRUCT = {"t": object, "tri": object, "u": object, "v": object}
 
-    def __init__(self, t=None, tri=None, u=None, v=None, last=None):
-        self.t, self.tri, self.u, self.v, self.last = t, tri, u, v, last
+    def __init__(self, t=None, tri=None, u=None, v=None):
+        self.t, self.tri, self.u, self.v = t, tri, u, v
 
 
 class Blocked:
-    """Any-hit loop state, and the last two triangles tested (``SKIP_REPEATS``; None when off)."""
-    DRJIT_STRUCT = {"blocked": object, "last": object}
+    """Any-hit loop state."""
+    DRJIT_STRUCT = {"blocked": object}
 
-    def __init__(self, blocked=None, last=None):
-        self.blocked, self.last = blocked, last
-
-
-class Recent:
-    """The last two triangles a visitor tested (UInt32, INVALID: none)."""
-    DRJIT_STRUCT = {"a": object, "b": object}
-
-    def __init__(self, a=None, b=None):
-        self.a, self.b = a, b
-
-    @staticmethod
-    def none(m) -> "Recent":
-        return Recent(m.UInt32(INVALID), m.UInt32(INVALID))
-
-    def has(self, tri):
-        return (tri == self.a) | (tri == self.b)
-
-    def after(self, tri, tested) -> "Recent":
-        """The pair once ``tri`` was tested where ``tested``."""
-        return Recent(dr.select(tested, tri, self.a), dr.select(tested, self.a, self.b))
+    def __init__(self, blocked=None):
+        self.blocked = blocked
 
 
 class Shadow:
@@ -141,27 +116,14 @@ class Closest(Visitor):
 
     def start(self) -> Nearest:
         F, m = self.types.Float, self.types.m
-        return Nearest(F(dr.inf), m.UInt32(INVALID), F(0), F(0), Recent.none(m) if SKIP_REPEATS else None)
+        return Nearest(F(dr.inf), m.UInt32(INVALID), F(0), F(0))
 
-    @dr.syntax
     def visit(self, best: Nearest, k, where, active):
-        if dr.hint(SKIP_REPEATS, mode="scalar"):
-            tri = self.storage.ref(k)
-            fresh = ~best.last.has(tri)
-            best = Nearest(best.t, best.tri, best.u, best.v, best.last.after(tri, fresh))
-            if fresh:
-                best = self._test(best, self.storage.triangle(tri), tri)
-        else:
-            tri, corners = self.storage.reference(k)
-            best = self._test(best, corners, tri)
-        return best, None
-
-    def _test(self, best: Nearest, corners, tri) -> Nearest:
-        v0, v1, v2 = corners
+        tri, (v0, v1, v2) = self.storage.reference(k)
         hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, dr.minimum(self.hi_t, best.t))
         hit &= th < best.t
         return Nearest(dr.select(hit, th, best.t), dr.select(hit, tri, best.tri), dr.select(hit, u, best.u),
-                       dr.select(hit, v, best.v), best.last)
+                       dr.select(hit, v, best.v)), None
 
     def horizon(self, best: Nearest):
         return best.t
@@ -175,24 +137,12 @@ class Occluded(Visitor):
     """Any hit in [tmin, tmax] (shadow rays of opaque scenes): Bool. A lane stops at its first."""
 
     def start(self) -> Blocked:
-        m = self.types.m
-        return Blocked(m.Bool(False), Recent.none(m) if SKIP_REPEATS else None)
+        return Blocked(self.types.m.Bool(False))
 
-    @dr.syntax
     def visit(self, state: Blocked, k, where, active):
-        if dr.hint(SKIP_REPEATS, mode="scalar"):
-            tri = self.storage.ref(k)
-            fresh = ~state.last.has(tri)
-            hit = self.types.m.Bool(False)
-            if fresh:
-                v0, v1, v2 = self.storage.triangle(tri)
-                hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, self.hi_t)
-            state = Blocked(state.blocked | hit, state.last.after(tri, fresh))
-        else:
-            tri, (v0, v1, v2) = self.storage.reference(k)
-            hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, self.hi_t)
-            state = Blocked(state.blocked | hit, None)
-        return state, ~hit
+        tri, (v0, v1, v2) = self.storage.reference(k)
+        hit, th, u, v = self.isect.test(self.ray, v0, v1, v2, self.lo_t, self.hi_t)
+        return Blocked(state.blocked | hit), ~hit
 
     def result(self, state: Blocked):
         return state.blocked
