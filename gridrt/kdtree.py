@@ -10,11 +10,14 @@ Conventions (shared with ``gridrt.kdtraverse``):
 * Leaves are stored in the uniform grid's CSR form, so a grid storage (``gridrt.layout``) holds
   them as it holds cells: the triangles of leaf ``l`` are ``tri_index[cell_start[l]:cell_start[l
   + 1]]``, ascending. Leaf 0 is the one empty leaf every empty node points at.
-* A child holds every triangle whose bounding box, clipped to the parent's box, comes within
-  ``slack`` of the child's closed half-space. Closed children keep a triangle that touches a
-  split plane on both sides, and the slack (a few float32 roundings of the coordinates) covers
-  the rounding of the traversal's split distances, so a ray that reaches a leaf a little early
-  or late still finds the triangles it crosses there.
+* A child holds every triangle whose box, clipped to the parent's box, comes within ``slack`` of
+  the child's closed half-space. With ``clip`` ("perfect splits"), a triangle whose box straddles
+  the plane goes to a side only where part of the triangle lies, and keeps the box of that part;
+  a leaf then keeps exactly the triangles that reach its box grown by ``slack`` (the grid's
+  separating axis test). Closed children keep a triangle that touches a split plane on both sides,
+  and the slack (a few float32 roundings of the coordinates) covers the rounding of the
+  traversal's split distances, so a ray that reaches a leaf a little early or late still finds the
+  triangles it crosses there.
 
 The build works one tree level at a time, every node of the level at once: each reference's
 box is binned into ``BINS`` slabs per axis of its node, the surface area heuristic (with a bonus
@@ -31,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import GridError, _boxes, _padded_box, _triangles
+from .grid import GridError, _boxes, _overlap, _padded_box, _triangles
 
 LEAF = 3
 """The axis field of a leaf node."""
@@ -45,6 +48,10 @@ Measured on the Bunny and the Dragon at 1, 2, 4 and 8: 2 gave the most rays per 
 EMPTY_BONUS = 0.5
 """A split that leaves one child empty has its triangle tests discounted by this (it cuts away
 empty space), as in pbrt."""
+DEEP = {"clip": True, "empty_bonus": 0.0, "intersect_cost": 1.0}
+"""The spec of the faster, larger trees (docs/performance.md): perfect splits, no empty bonus (pbrt's
+0.5 spends the depth limit on thin slabs of empty space around the surface, ending the Stanford
+meshes' leaves at 7-10 triangles), a test weighed as one node step."""
 _BYTES_PER_REF = 120      # live arrays per reference during a level: ids, clipped box, bins, masks
 _MAX_DEPTH_CAP = 64
 
@@ -93,6 +100,7 @@ class KdParams:
     intersect_cost: float = INTERSECT_COST
     traversal_cost: float = TRAVERSAL_COST
     empty_bonus: float = EMPTY_BONUS
+    clip: bool = False
 
 
 def resolve_params(spec, num_triangles: int) -> KdParams:
@@ -100,18 +108,20 @@ def resolve_params(spec, num_triangles: int) -> KdParams:
 
     spec: ``'auto'`` (maximum depth 8 + 1.3 log2 N, as pbrt) or a dict with any of ``max_depth``
     (int, 1-64), ``intersect_cost`` (float > 0, the cost of a triangle test against a node step's
-    1), ``empty_bonus`` (float in [0, 1)). KdTreeError (a ValueError) for anything else.
+    1), ``empty_bonus`` (float in [0, 1)), ``clip`` (bool, default False: a triangle goes to every
+    child its box reaches; True: perfect splits, see the module docstring). ``DEEP`` is the spec of
+    the faster trees. KdTreeError (a ValueError) for anything else.
     """
     auto = min(_MAX_DEPTH_CAP, int(round(8 + 1.3 * math.log2(max(num_triangles, 1)))))
     if isinstance(spec, str) and spec.strip().lower() == "auto":
         return KdParams(auto)
     if not isinstance(spec, dict):
         raise KdTreeError(f"unknown kd-tree spec {spec!r}: use 'auto' or a dict of max_depth, intersect_cost, "
-                          "empty_bonus (a grid size belongs to the uniform grid)")
-    unknown = set(spec) - {"max_depth", "intersect_cost", "empty_bonus"}
+                          "empty_bonus, clip (a grid size belongs to the uniform grid)")
+    unknown = set(spec) - {"max_depth", "intersect_cost", "empty_bonus", "clip"}
     if unknown:
         raise KdTreeError(f"unknown kd-tree spec keys {sorted(map(str, unknown))}; use max_depth, intersect_cost, "
-                          "empty_bonus")
+                          "empty_bonus, clip")
     depth = spec.get("max_depth", auto)
     if isinstance(depth, (bool, np.bool_)) or not isinstance(depth, (int, np.integer)) \
             or not 1 <= depth <= _MAX_DEPTH_CAP:
@@ -122,7 +132,10 @@ def resolve_params(spec, num_triangles: int) -> KdParams:
     bonus = spec.get("empty_bonus", EMPTY_BONUS)
     if isinstance(bonus, bool) or not isinstance(bonus, (int, float)) or not 0 <= bonus < 1:
         raise KdTreeError(f"kd-tree empty_bonus must be a number in [0, 1), got {bonus!r}")
-    return KdParams(int(depth), float(cost), TRAVERSAL_COST, float(bonus))
+    clip = spec.get("clip", False)
+    if not isinstance(clip, (bool, np.bool_)):
+        raise KdTreeError(f"kd-tree clip must be True or False, got {clip!r}")
+    return KdParams(int(depth), float(cost), TRAVERSAL_COST, float(bonus), bool(clip))
 
 
 def _area(e: np.ndarray) -> np.ndarray:
@@ -177,6 +190,61 @@ def _best_planes(cmin, cmax, ref_node, lo, hi, count, slack: float, p: KdParams)
     return axis, where, best
 
 
+def _reach(t, lo, hi):
+    """(M,) bool: triangles t (M,3,3) that overlap the boxes [lo, hi] (M,3), by the grid's separating
+    axis test (``gridrt.grid._overlap``) in each box's unit coordinates."""
+    if not len(t):
+        return np.zeros(0, bool)
+    zero = np.zeros(len(t), np.int64)
+    return _overlap((t - lo[:, None, :]) / (hi - lo)[:, None, :], np.arange(len(t)), (zero, zero, zero))
+
+
+def _half_boxes(t, axis, bound, sign):
+    """Bounding boxes of the parts of triangles t (M,3,3) where sign * (x[axis] - bound) <= 0 (M,):
+    (bmin, bmax) (M,3), and (M,) bool where no part is left. The part's corners are the triangle's
+    corners on that side and the points where its edges cross the plane."""
+    at = np.arange(len(t))
+    d = sign * (t[at, :, axis] - bound[:, None])                  # (M, 3)
+    inside = d <= 0
+    corners = [np.where(inside[:, k, None], t[:, k], np.nan) for k in range(3)]
+    for k in range(3):
+        j = (k + 1) % 3
+        cross = inside[:, k] != inside[:, j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = d[:, k] / (d[:, k] - d[:, j])
+        p = t[:, k] + (t[:, j] - t[:, k]) * s[:, None]
+        p[at, axis] = bound
+        corners.append(np.where(cross[:, None], p, np.nan))
+    pts = np.stack(corners, axis=1)                                # (M, 6, 3), nan where absent
+    return np.nanmin(pts, axis=1), np.nanmax(pts, axis=1), ~inside.any(axis=1)
+
+
+def _clip_straddlers(tri, r_tri, r_axis, r_split, slack, below, above, box_lo, box_hi):
+    """References whose box lies on both sides of their node's plane go to a child only where part
+    of their triangle lies within ``slack`` of its side, and take the box of that part (clipped to
+    their box so far): "perfect splits" one plane at a time. below, above (R,) bool and the
+    children's reference boxes box_lo, box_hi (2, R, 3) are updated in place."""
+    both = np.flatnonzero(below & above)
+    if not len(both):
+        return
+    t = tri[r_tri[both]]
+    ax, s = r_axis[both], r_split[both]
+    kept = []
+    for side, bound, sign in ((0, s + slack, 1.0), (1, s - slack, -1.0)):
+        with np.errstate(invalid="ignore"):
+            bmin, bmax, gone = _half_boxes(t, ax, bound, sign)
+        lo = np.maximum(box_lo[side][both], bmin - slack)
+        hi = np.minimum(box_hi[side][both], bmax + slack)
+        gone |= (lo > hi).any(axis=1)
+        box_lo[side][both] = np.where(gone[:, None], box_lo[side][both], lo)
+        box_hi[side][both] = np.where(gone[:, None], box_hi[side][both], hi)
+        kept.append(~gone)
+    # rounding could clip a triangle away from both children of a node it overlaps: keep both then
+    lost = ~(kept[0] | kept[1])
+    below[both] = kept[0] | lost
+    above[both] = kept[1] | lost
+
+
 def _memory(refs: int, nodes: int) -> int:
     return _BYTES_PER_REF * refs + 8 * nodes * BINS * 6
 
@@ -200,7 +268,8 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
     tri = _triangles(vertices, faces)
     p = resolve_params(spec, len(tri))
     bmin, bmax = _boxes(tri)
-    del tri
+    if not p.clip:
+        del tri  # perfect splits clip the triangles themselves; otherwise their boxes are all we need
     lo, hi = _padded_box(bmin, bmax)
     eps32 = float(np.finfo(np.float32).eps)
     slack = 1e-6 * float((hi - lo).max()) + 4 * eps32 * float(np.abs(np.concatenate([lo, hi])).max())
@@ -208,6 +277,7 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
     node_lo, node_hi = lo[None, :], hi[None, :]
     ref_tri = np.arange(len(bmin), dtype=np.int64)
     ref_node = np.zeros(len(bmin), np.int64)
+    ref_lo, ref_hi = bmin, bmax  # each reference's box: its triangle's, clipped where it was split
     levels = []                  # word pairs of each level's nodes, in node order
     leaf_refs = []               # (leaf id, triangle) of each leaf's references
     next_leaf = 1
@@ -218,8 +288,8 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
         needed = _memory(len(ref_tri), n)
         if needed > max_bytes:
             raise level_over_budget(depth, n, len(ref_tri), needed, max_bytes)
-        cmin = np.maximum(bmin[ref_tri], node_lo[ref_node])
-        cmax = np.minimum(bmax[ref_tri], node_hi[ref_node])
+        cmin = np.maximum(ref_lo, node_lo[ref_node])
+        cmax = np.minimum(ref_hi, node_hi[ref_node])
         count = np.bincount(ref_node, minlength=n)
         if depth < p.max_depth:
             axis, where, cost = _best_planes(cmin, cmax, ref_node, node_lo, node_hi, count, slack, p)
@@ -232,8 +302,13 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
             split = np.zeros(n)
             inner = np.zeros(n, bool)
         rank = np.cumsum(inner) - 1
+        # a leaf keeps the triangles that reach its box (grown by the slack), tested exactly
+        in_leaf = ~inner[ref_node]
+        if p.clip:
+            in_leaf[in_leaf] = _reach(tri[ref_tri[in_leaf]], node_lo[ref_node[in_leaf]] - slack,
+                                      node_hi[ref_node[in_leaf]] + slack)
         leaf_id = np.zeros(n, np.int64)
-        full_leaf = ~inner & (count > 0)
+        full_leaf = ~inner & (np.bincount(ref_node[in_leaf], minlength=n) > 0)
         leaf_id[full_leaf] = next_leaf + np.arange(int(full_leaf.sum()))
         next_leaf += int(full_leaf.sum())
         child = offset + n + 2 * rank
@@ -244,16 +319,22 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
         w1 = np.where(inner, split, 0.0).astype(np.float32).view(np.uint32)
         levels.append(np.stack([w0.astype(np.uint32), w1], axis=1))
 
-        in_leaf = full_leaf[ref_node]
         leaf_refs.append((leaf_id[ref_node[in_leaf]], ref_tri[in_leaf]))
         go = inner[ref_node]
         r_node, r_tri = ref_node[go], ref_tri[go]
         r_axis = axis[r_node]
         r_split = split[r_node]
         sel = np.arange(len(r_node))
-        below = cmin[go][sel, r_axis] <= r_split + slack
-        above = cmax[go][sel, r_axis] >= r_split - slack
+        g_lo, g_hi = cmin[go], cmax[go]
+        below = g_lo[sel, r_axis] <= r_split + slack
+        above = g_hi[sel, r_axis] >= r_split - slack
+        box_lo, box_hi = [g_lo, g_lo.copy()], [g_hi, g_hi.copy()]
+        if p.clip:
+            _clip_straddlers(tri, r_tri, r_axis, r_split, slack, below, above, box_lo, box_hi)
         del cmin, cmax
+        ref_lo = np.concatenate([box_lo[0][below], box_lo[1][above]])
+        ref_hi = np.concatenate([box_hi[0][below], box_hi[1][above]])
+        del box_lo, box_hi, g_lo, g_hi
         ref_tri = np.concatenate([r_tri[below], r_tri[above]])
         ref_node = np.concatenate([2 * rank[r_node[below]], 2 * rank[r_node[above]] + 1])
         # children's boxes: the parent's, cut at the plane

@@ -154,6 +154,9 @@ def build_kdtree_device_arrays(vertices, faces=None, spec="auto", *, backend: st
     radix_bits = _gd._grid._positive_int(radix_bits, "radix_bits")
     mesh = _gd._mesh_of(vertices, faces, backend)
     p = resolve_params(spec, mesh.num_triangles)
+    if p.clip:
+        raise KdTreeError("kd-tree perfect splits ({'clip': True}) are built with numpy only; build on the host "
+                          "(grid_build='host') or without clip")
     ops = _Ops(mesh.backend)
     m = ops.m
     F64, U32 = m.Float64, m.UInt32

@@ -65,6 +65,46 @@ def test_kdtree_leaves_hold_every_triangle_at_each_of_its_points():
     assert s.mean_per_leaf < 16
 
 
+def _leaf_boxes(tree):
+    """{leaf node: (lo, hi)} float64 boxes of the leaves holding triangles, from the splits."""
+    boxes, todo = {}, [(0, tree.lo.astype(np.float64), tree.hi.astype(np.float64))]
+    while todo:
+        node, lo, hi = todo.pop()
+        w0, w1 = int(tree.nodes[node, 0]), tree.nodes[node, 1]
+        if w0 & 3 == LEAF:
+            if w1 > w0 >> 2:
+                boxes[node] = (lo, hi)
+            continue
+        axis, split = w0 & 3, float(np.array(w1, np.uint32).view(np.float32))
+        below_hi, above_lo = hi.copy(), lo.copy()
+        below_hi[axis] = above_lo[axis] = split
+        todo += [((w0 >> 4), lo, below_hi), ((w0 >> 4) + 1, above_lo, hi)]
+    return boxes
+
+
+def _strays(tree, V, F, tol):
+    """References whose triangle does not reach their leaf's box grown by tol (separating axes)."""
+    from gridrt.grid import _overlap
+    strays = 0
+    for node, (lo, hi) in _leaf_boxes(tree).items():
+        w0, w1 = tree.nodes[node]
+        tris = tree.tri_index[w0 >> 2:w1]
+        t = V.astype(np.float64)[F[tris]]
+        w = (t - (lo - tol)) / ((hi + tol) - (lo - tol))
+        zero = np.zeros(len(tris), np.int64)
+        strays += int((~_overlap(w, np.arange(len(tris)), (zero, zero, zero))).sum())
+    return strays
+
+
+def test_kdtree_leaves_hold_only_the_triangles_that_reach_them():
+    """Perfect splits: a triangle whose box straddles a plane goes to a side only where part of
+    the triangle lies (the box alone would send long thin triangles into leaves they miss)."""
+    V, F = random_soup(800, seed=21, size=0.1)
+    tol = 1e-5 * float(np.ptp(V, axis=0).max())
+    assert _strays(build_kdtree(V, F), V, F, tol) > 100
+    assert _strays(build_kdtree(V, F, {"clip": True}), V, F, tol) == 0
+
+
 def _sphere_on_a_floor(structure: str, half: float):
     """A small sphere over a floor 2 * half wide (the teapot in a stadium), its query, and 2000
     rays into the sphere: (F, q, O, D)."""
@@ -157,6 +197,8 @@ def test_unknown_structures_and_specs_are_clear_errors():
         build_kdtree(V, F, {"depth": 4})
     with pytest.raises(KdTreeError, match="intersect_cost"):
         build_kdtree(V, F, {"intersect_cost": -1.0})
+    with pytest.raises(KdTreeError, match="clip must be True or False, got 1"):
+        build_kdtree(V, F, {"clip": 1})
     with pytest.raises(ValueError, match="unknown structure"):
         gridrt.Renderer(analytic.inside_sphere(), "cpu-ii", backend="llvm", structure=3)
     with pytest.raises(TwoLevelError, match="unknown two-level spec 80"):

@@ -116,6 +116,7 @@ def test_budget_names_the_level(bunny):
     ({"density": 2}, r"unknown kd-tree spec keys \['density'\]"),
     ({"max_depth": 0}, "kd-tree max_depth must be an integer in"),
     ({"intersect_cost": -1.0}, "kd-tree intersect_cost must be a finite number > 0"),
+    ({"clip": True}, r"perfect splits \(\{'clip': True\}\) are built with numpy only"),
 ])
 def test_bad_spec(spec, message):
     v, f = random_soup(50, seed=1)
