@@ -2,7 +2,7 @@
 uniform grid and Mitsuba–Embree in one run.
 
     python benchmarks/bench_kdtree.py [--scene Bunny ...] [--scale 0.5] [--frames 7]
-                                      [--kd NAME=JSON ...] [--no-embree]
+                                      [--kd NAME=JSON ...] [--no-embree] [--work-only]
 
 Each ``--kd`` contender is a name and a JSON object: ``spec``, a ``gridrt.kdtree`` build spec
 (default 'auto'), and ``node_steps``, levels a lane may descend per loop iteration (default the
@@ -12,6 +12,7 @@ each contender's build (seconds, nodes, references per triangle, MiB), its work 
 its frozen kernel with the rays on the device, every contender timed call by call in turn
 (``harness.timing.time_interleaved``), with the ratios to Embree and to the uniform grid; and how
 many rays' hits differ from the uniform grid's (triangle or t; ties between equal-t triangles may).
+--work-only stops after the builds and the work counts (they do not depend on the machine's load).
 """
 from __future__ import annotations
 
@@ -39,9 +40,15 @@ def _contender(text: str) -> tuple[str, dict]:
     return name, cfg
 
 
+def _differing(a, b) -> int:
+    """Rays whose closest hits (valid, t, tri as numpy) differ: hit or not, triangle, or t."""
+    import numpy as np
+    (v0, t0, tri0), (v1, t1, tri1) = a, b
+    return int(((v0 != v1) | (v0 & ((tri0 != tri1) | ~np.isclose(t0, t1, rtol=1e-6)))).sum())
+
+
 def main(argv=None) -> int:
     import drjit as dr
-    import numpy as np
 
     import gridrt
     from harness import embree_ref
@@ -54,6 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=7)
     ap.add_argument("--kd", nargs="+", type=_contender, default=[_contender(c) for c in DEFAULT])
     ap.add_argument("--no-embree", action="store_true")
+    ap.add_argument("--work-only", action="store_true", help="builds and work per ray, no timing")
     a = ap.parse_args(argv)
     print(f"{gridrt.backend.device_name('llvm')}; scale {a.scale}, median of {a.frames}, in turn", flush=True)
     for name in a.scene:
@@ -91,25 +99,23 @@ def main(argv=None) -> int:
             inside = iters > 0
             st = q.grid.stats
             print(f"  {label:<10} build {build:6.2f} s, depth {st.depth}, {st.nodes:,} nodes, "
-                  f"{st.references / scene.num_triangles:.2f} references a triangle, {st.bytes / 2**20:.1f} MiB; "
-                  f"{work.tested.numpy()[inside].mean():.1f} tests and {iters[inside].mean():.1f} iterations a ray "
-                  f"in the box", flush=True)
+                  f"{st.references / scene.num_triangles:.2f} references a triangle, {st.mean_per_leaf:.1f} a leaf, "
+                  f"{st.bytes / 2**20:.1f} MiB; {work.tested.numpy()[inside].mean():.1f} tests and "
+                  f"{iters[inside].mean():.1f} iterations a ray in the box; hits differing from the uniform grid's: "
+                  f"{_differing(hits['uniform'], hits[label])}", flush=True)
+        if a.work_only:
+            continue
         if not a.no_embree:
             mref = embree_ref.MitsubaReference(scene, variant="llvm_ad_rgb")
             keep.append(mref)
             calls["Embree"] = wall_timed(embree_ref.mitsuba_timer(mref, o, d, resident=True))
         timed = time_interleaved(calls, Protocol(2, a.frames))
-        valid, t, tri = hits["uniform"]
         for label, r in timed.items():
             med = r["wall_s"]["median"]
             line = f"  {label:<10} {len(o) / med / 1e6:7.2f} Mrays/s"
             if "Embree" in timed:
                 line += f"  {timed['Embree']['wall_s']['median'] / med:6.3f}x Embree"
             line += f"  {timed['uniform']['wall_s']['median'] / med:7.3f}x uniform"
-            if label in hits:
-                v2, t2, tri2 = hits[label]
-                differ = (v2 != valid) | (valid & ((tri2 != tri) | ~np.isclose(t2, t, rtol=1e-6)))
-                line += f"  hits differing from the uniform grid's: {int(differ.sum())}"
             print(line, flush=True)
         del keep, calls
     return 0
