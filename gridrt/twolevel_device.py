@@ -100,15 +100,18 @@ def _reference_boxes(g):
 
 def _cell_boxes(ops: _Ops, ref_cell, lo, hi, active, cells: int):
     """The boxes of ``gridrt.twolevel.cell_boxes`` over the references ``active``: twelve UInt64
-    (T,), the bits of min lo and max hi per axis (float64 in [0, 1], + 0.0 so no -0.0, order as
-    their bits); a cell with none keeps (inf, 0), an empty box as (inf, -inf) is."""
+    (T,), the bits of min lo and max hi per axis (float64 in [0, 1], -0.0 made +0.0, whose bits
+    would order above every positive float's, so the bits order as the floats); a cell with none
+    keeps (inf, 0), an empty box as (inf, -inf) is."""
     U64 = ops.m.UInt64
     inf = int(np.float64(np.inf).view(np.uint64))
     out = []
     for vals, op, start in ((lo, dr.ReduceOp.Min, inf), (hi, dr.ReduceOp.Max, 0)):
         for a in range(3):
             target = dr.full(U64, start, cells)
-            dr.scatter_reduce(op, target, dr.reinterpret_array(U64, vals[a] + 0.0), ref_cell, active)
+            # a select, not ``+ 0.0``: Dr.Jit folds x + 0.0 to x
+            positive = dr.select(vals[a] == 0.0, 0.0, vals[a])
+            dr.scatter_reduce(op, target, dr.reinterpret_array(U64, positive), ref_cell, active)
             out.append(target)
     return out
 
