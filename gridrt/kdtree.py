@@ -74,6 +74,25 @@ class KdStats:
     bytes: int
     build_seconds: float
 
+    @classmethod
+    def of(cls, nodes: np.ndarray, cell_start: np.ndarray, tri_index: np.ndarray, depth: int,
+           build_seconds: float) -> "KdStats":
+        """The stats of a kd-tree's stored arrays (``KdTree``'s nodes, cell_start, tri_index),
+        whichever build made them."""
+        leaf = nodes[:, 0] & 3 == LEAF
+        full = np.diff(cell_start)[1:]    # leaf 0 is the empty leaf
+        return cls(
+            nodes=len(nodes),
+            leaves=len(cell_start) - 2,
+            empty_leaves=int((leaf & (nodes[:, 1] == nodes[:, 0] >> 2)).sum()),
+            references=len(tri_index),
+            mean_per_leaf=float(full.mean()) if len(full) else 0.0,
+            max_per_leaf=int(full.max(initial=0)),
+            depth=depth,
+            bytes=int(nodes.nbytes + cell_start.nbytes + tri_index.nbytes),
+            build_seconds=build_seconds,
+        )
+
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -355,7 +374,6 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
     tri_index = (key & np.uint64(0xFFFFFFFF)).astype(np.uint32)
     per_leaf = np.bincount((key >> np.uint64(32)).astype(np.int64), minlength=next_leaf)
     cell_start = np.concatenate([[0], np.cumsum(per_leaf)]).astype(np.uint32)
-    full = per_leaf[1:]
     # leaves carry their range of tri_index themselves: no second fetch to enter one
     leaf = nodes[:, 0] & 3 == LEAF
     lid = (nodes[leaf, 0] >> 2).astype(np.int64)
@@ -369,16 +387,6 @@ def build_kdtree(vertices, faces, spec="auto", *, max_bytes=2**31) -> KdTree:
     first = (nodes[inner, 0] >> 4).astype(np.int64)
     for side in (0, 1):
         nodes[inner, 0] |= empty_leaf[first + side].astype(np.uint32) << np.uint32(2 + side)
-    stats = KdStats(
-        nodes=len(nodes),
-        leaves=int(next_leaf - 1),
-        empty_leaves=int(empty_leaf.sum()),
-        references=len(tri_index),
-        mean_per_leaf=float(full.mean()) if len(full) else 0.0,
-        max_per_leaf=int(full.max(initial=0)),
-        depth=depth,
-        bytes=int(nodes.nbytes + cell_start.nbytes + tri_index.nbytes),
-        build_seconds=time.perf_counter() - t_start,
-    )
+    stats = KdStats.of(nodes, cell_start, tri_index, depth, time.perf_counter() - t_start)
     return KdTree(lo=lo, hi=hi, nodes=nodes, cell_start=cell_start, tri_index=tri_index, depth=max(depth, 1),
                   stats=stats)

@@ -281,18 +281,6 @@ def build_kdtree_device(vertices, faces=None, spec="auto", *, backend: str | Non
                                    radix_bits=radix_bits)
     node0, node1, cell_start, tri_index = _gd._to_host(g.backend, [g.node0, g.node1, g.cell_start, g.tri_index])
     nodes = np.stack([node0, node1], axis=1)
-    leaf = node0 & 3 == LEAF
-    full = np.diff(cell_start)[1:]
-    stats = KdStats(
-        nodes=len(nodes),
-        leaves=len(cell_start) - 2,
-        empty_leaves=int((leaf & (node1 == node0 >> 2)).sum()),
-        references=len(tri_index),
-        mean_per_leaf=float(full.mean()) if len(full) else 0.0,
-        max_per_leaf=int(full.max(initial=0)),
-        depth=g.levels,
-        bytes=int(nodes.nbytes + cell_start.nbytes + tri_index.nbytes),
-        build_seconds=time.perf_counter() - t_start,
-    )
+    stats = KdStats.of(nodes, cell_start, tri_index, g.levels, time.perf_counter() - t_start)
     return KdTree(lo=g.lo, hi=g.hi, nodes=nodes, cell_start=cell_start, tri_index=tri_index, depth=g.depth,
                   stats=stats)

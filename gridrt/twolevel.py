@@ -92,6 +92,15 @@ def leaf_level_over_budget(cells: int, top_cells: int, candidates: int, needed: 
                          "lower {'leaf': lam} or raise max_bytes")
 
 
+def check_index_range(leaf_cells: int, candidates: int) -> None:
+    """Raise TwoLevelError where a leaf level's cells or candidate references would not fit the
+    stored indices (here and in ``gridrt.twolevel_device``): leaf cell offsets stay below bit 31,
+    which the traversal's walk uses as its ``PENDING`` flag; a reference index is 32 bits."""
+    if leaf_cells > 2**31 - 2 or candidates > 2**32 - 1:
+        raise TwoLevelError(f"two-level grid has {leaf_cells:,} leaf cells and up to {candidates:,} references, "
+                            "more than uint32 indices allow; lower {'leaf': lam}")
+
+
 @dataclass
 class TwoLevelStats:
     """Summary of a built two-level grid, in the sense of ``GridStats``. ``bytes``: the top
@@ -107,6 +116,27 @@ class TwoLevelStats:
     max_leaf_resolution: int
     bytes: int
     build_seconds: float
+
+    @classmethod
+    def of(cls, res, top: np.ndarray, leaf_res: np.ndarray, cell_start: np.ndarray, tri_index: np.ndarray,
+           build_seconds: float) -> "TwoLevelStats":
+        """The stats of a two-level grid's stored arrays (``TwoLevelGrid``'s top (T, 8), leaf_res,
+        cell_start, tri_index; res the top resolution), whichever build made them."""
+        per_cell = np.diff(cell_start)
+        nonempty, refs, cells = int(np.count_nonzero(per_cell)), len(tri_index), len(per_cell)
+        return cls(
+            resolution=tuple(int(r) for r in res),
+            top_cells=len(top),
+            empty_top_fraction=float(1.0 - (top[:, 1] != 0).mean()),   # an occupied cell's resolution is >= 1
+            cells=cells,
+            empty_fraction=1.0 - nonempty / cells,
+            references=refs,
+            mean_per_nonempty=refs / nonempty if nonempty else 0.0,
+            max_per_cell=int(per_cell.max(initial=0)),
+            max_leaf_resolution=int(leaf_res.max(initial=0)),
+            bytes=int(top.nbytes + cell_start.nbytes + tri_index.nbytes),
+            build_seconds=build_seconds,
+        )
 
     def as_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -352,9 +382,7 @@ def build_twolevel(vertices, faces, spec="auto", *, max_bytes=None) -> TwoLevelG
     needed = memory.grid_build_bytes(n_leaf, candidates, len(ref_tri)) + BYTES_PER_REF * len(ref_tri)
     if needed > max_bytes:
         raise leaf_level_over_budget(n_leaf, int((counts > 0).sum()), candidates, needed, max_bytes)
-    if n_leaf > 2**31 - 2 or candidates > 2**32 - 1:
-        raise TwoLevelError(f"two-level grid has {n_leaf:,} leaf cells and up to {candidates:,} references, more "
-                            "than uint32 indices allow; lower {'leaf': lam}")
+    check_index_range(n_leaf, candidates)
 
     base_cell = offset[ref_cell] + first[:, 0] + r3[:, 0] * (first[:, 1] + r3[:, 1] * first[:, 2])
     keys = [span_keys]
@@ -373,7 +401,7 @@ def build_twolevel(vertices, faces, spec="auto", *, max_bytes=None) -> TwoLevelG
     del keys
     key.sort()
     tri_index = (key & np.uint64(0xFFFFFFFF)).astype(np.uint32)
-    cell_start, nonempty, most = _offsets((key >> np.uint64(32)).astype(np.uint32), n_leaf)
+    cell_start, _, _ = _offsets((key >> np.uint64(32)).astype(np.uint32), n_leaf)
     del key
 
     full = counts > 0
@@ -382,19 +410,6 @@ def build_twolevel(vertices, faces, spec="auto", *, max_bytes=None) -> TwoLevelG
     words[:, 1] = np.where(full, leaf_res[:, 0] | (leaf_res[:, 1] << 10) | (leaf_res[:, 2] << 20) |
                            (spanning.astype(np.int64) << 30), 0)
     words[:, 2:] = window.reshape(-1, 6).view(np.uint32)
-    refs = len(tri_index)
-    stats = TwoLevelStats(
-        resolution=tuple(int(r) for r in res),
-        top_cells=len(counts),
-        empty_top_fraction=float(1.0 - full.mean()),
-        cells=n_leaf,
-        empty_fraction=1.0 - nonempty / n_leaf,
-        references=refs,
-        mean_per_nonempty=refs / nonempty if nonempty else 0.0,
-        max_per_cell=most,
-        max_leaf_resolution=int(leaf_res.max(initial=0)),
-        bytes=int(words.nbytes + cell_start.nbytes + tri_index.nbytes),
-        build_seconds=time.perf_counter() - t_start,
-    )
+    stats = TwoLevelStats.of(res, words, leaf_res, cell_start, tri_index, time.perf_counter() - t_start)
     return TwoLevelGrid(lo=lo, hi=top.hi, res=res, top=words, leaf_res=leaf_res, window=window,
                         spanning=spanning, cell_start=cell_start, tri_index=tri_index, stats=stats)

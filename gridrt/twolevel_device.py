@@ -43,14 +43,13 @@ import numpy as np
 
 from . import grid_device as _gd
 from .grid_device import RADIX_BITS, DeviceMesh, _Candidates, _Ops
-from .twolevel import (SPAN_EXTENT, LeafPlan, TwoLevelError, TwoLevelGrid, TwoLevelStats, leaf_level_over_budget,
-                       leaf_plan, leaf_scale, resolve_params, top_grid_over_budget)
+from .twolevel import (SPAN_EXTENT, LeafPlan, TwoLevelGrid, TwoLevelStats, check_index_range,
+                       leaf_level_over_budget, leaf_plan, leaf_scale, resolve_params, top_grid_over_budget)
 
 import drjit as dr  # noqa: E402  (after gridrt.backend, via grid_device)
 
 __all__ = ["DeviceTwoLevelArrays", "build_twolevel_device_arrays", "build_twolevel_device"]
 
-_UINT32_MAX = 2**32 - 1
 _DEV_BYTES_PER_TOP_CELL = 160
 """Device bytes per top cell beside the top grid's own: count, spanning count, the two boxes' bits
 (12 x 8), leaf resolution (3), window corner and scale (6 x 8), leaf cells, offset, the eight
@@ -237,9 +236,7 @@ def build_twolevel_device_arrays(vertices, faces=None, spec="auto", *, backend: 
     needed = _gd._device_needed(n_leaf, n_refs, candidates, 0, 1) + extra
     if needed > max_bytes:
         raise leaf_level_over_budget(n_leaf, occupied, candidates, needed, max_bytes)
-    if n_leaf > 2**31 - 2 or candidates > _UINT32_MAX:
-        raise TwoLevelError(f"two-level grid has {n_leaf:,} leaf cells and up to {candidates:,} references, more "
-                            "than uint32 indices allow; lower {'leaf': lam}")
+    check_index_range(n_leaf, candidates)
 
     # -- 5. the overlapping (leaf cell, triangle) pairs, in reference order, placed
     kept, ref_k, d = _gd._kept_pairs(ops, items, pair_offsets, candidates)
@@ -285,22 +282,7 @@ def build_twolevel_device(vertices, faces=None, spec="auto", *, backend: str | N
     top, cell_start, tri_index = _gd._to_host(g.backend, [g.top, g.cell_start, g.tri_index])
     words = top.reshape(-1, 8)
     leaf_res = g.plan.leaf_res
-    per_cell = np.diff(cell_start)
-    nonempty = int(np.count_nonzero(per_cell))
-    refs, n_leaf = len(tri_index), len(per_cell)
-    stats = TwoLevelStats(
-        resolution=tuple(int(x) for x in g.res),
-        top_cells=len(words),
-        empty_top_fraction=float(1.0 - (words[:, 1] != 0).mean()),
-        cells=n_leaf,
-        empty_fraction=1.0 - nonempty / n_leaf,
-        references=refs,
-        mean_per_nonempty=refs / nonempty if nonempty else 0.0,
-        max_per_cell=int(per_cell.max(initial=0)),
-        max_leaf_resolution=int(leaf_res.max(initial=0)),
-        bytes=int(words.nbytes + cell_start.nbytes + tri_index.nbytes),
-        build_seconds=time.perf_counter() - t_start,
-    )
+    stats = TwoLevelStats.of(g.res, words, leaf_res, cell_start, tri_index, time.perf_counter() - t_start)
     return TwoLevelGrid(lo=g.lo, hi=g.hi, res=np.array(g.res, dtype=np.int64), top=words, leaf_res=leaf_res,
                         window=g.plan.window, spanning=g.plan.spanning, cell_start=cell_start,
                         tri_index=tri_index, stats=stats)
