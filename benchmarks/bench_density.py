@@ -78,7 +78,7 @@ def frame_rates(name, specs, variant, backend, protocol, scale):
 
 def main(argv=None) -> int:
     import gridrt
-    from harness.bench import _size
+    from harness.bench import image_size
     from harness.timing import Protocol
     from gridrt.sceneio import load_scene
     from harness.scenes import find_scene
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", nargs="+", default=["Bunny", "Dragon", "Buddha"])
     ap.add_argument("--density", nargs="+", type=float, default=[8, 16, 64, 128],
                     help="cells per triangle of the grids set against 'auto'")
-    ap.add_argument("--size", type=_size, default=(640, 480), help="primary rays WxH (default 640x480)")
+    ap.add_argument("--size", type=image_size, default=(640, 480), help="primary rays WxH (default 640x480)")
     ap.add_argument("--backend", choices=("llvm", "cuda"))
     ap.add_argument("--frames", type=int, default=9)
     ap.add_argument("--warmup", type=int, default=2)

@@ -134,7 +134,7 @@ def hits(scene, size, backend, protocol, queries_of) -> dict:
 def main(argv=None) -> int:
     import gridrt
     from harness.files import write_lines_and_json
-    from harness.bench import _size, scaled_scene
+    from harness.bench import image_size, scaled_scene
     from harness.runs import platform_name
     from harness.timing import Protocol
 
@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", nargs="+", default=["Pri_V", "Dist_I", "Alexandra", "Bunny", "Dragon", "Buddha"])
     ap.add_argument("--backend", choices=("llvm", "cuda"))
     ap.add_argument("--scale", type=float, default=0.5, help="frame resolution factor (default 0.5)")
-    ap.add_argument("--hit-size", type=_size, default=(640, 480), help="primary rays WxH of the hit query")
+    ap.add_argument("--hit-size", type=image_size, default=(640, 480), help="primary rays WxH of the hit query")
     ap.add_argument("--woop", action="store_true", help="also Woop's unit-triangle records")
     ap.add_argument("--frames", type=int, default=9)
     ap.add_argument("--warmup", type=int, default=2)

@@ -163,7 +163,9 @@ def hit_rates(scene, backend: str, frames: int, warmup: int, sizes=((640, 480),)
     return out
 
 
-def _size(text: str) -> tuple[int, int]:
+def image_size(text: str) -> tuple[int, int]:
+    """(width, height) of an argument 'WxH' such as 640x480 (argparse's ``type=``; the benchmarks
+    share it)."""
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
@@ -207,7 +209,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=flags.positive_float, default=1.0, help="resolution factor (default 1: the paper's)")
     ap.add_argument("--grid", type=_grid_arg, default="auto",
                     help="grid spec for gridrt: 'auto' (default), 'scene' (the file's, i.e. the paper's best), or N")
-    ap.add_argument("--hit-sizes", nargs="+", default=[(640, 480), (1920, 1080)], type=_size,
+    ap.add_argument("--hit-sizes", nargs="+", default=[(640, 480), (1920, 1080)], type=image_size,
                     help="primary-ray image sizes WxH of the closest-hit comparison (default 640x480 1920x1080)")
     ap.add_argument("--json", type=flags.output_file, help="also write the rows as JSON")
     a = ap.parse_args(argv)
