@@ -25,10 +25,6 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-DEFAULT = ["auto={}", 'deep={"spec": {"clip": true, "empty_bonus": 0, "intersect_cost": 1}}']
-"""The default tree against ``gridrt.kdtree.DEEP``."""
-
-
 def _contender(text: str) -> tuple[str, dict]:
     name, _, body = text.partition("=")
     try:
@@ -59,7 +55,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", nargs="+", default=["Bunny", "stress_teapot_stadium"])
     ap.add_argument("--scale", type=float, default=0.5)
     ap.add_argument("--frames", type=int, default=7)
-    ap.add_argument("--kd", nargs="+", type=_contender, default=[_contender(c) for c in DEFAULT])
+    # the default tree against gridrt.kdtree.DEEP
+    ap.add_argument("--kd", nargs="+", type=_contender, default=[("auto", {}), ("deep", {"spec": gridrt.kdtree.DEEP})])
     ap.add_argument("--no-embree", action="store_true")
     ap.add_argument("--work-only", action="store_true", help="builds and work per ray, no timing")
     a = ap.parse_args(argv)
